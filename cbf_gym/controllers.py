@@ -1,0 +1,192 @@
+"""Controllers built on the CLF-CBF-QP: the paper's controller and the CLF-only nominal controller.
+
+Pure numpy plus a solver back end; no gym import. Both read the world through plain arrays (the
+same fields as the environment's ``safety_state()``), so they work inside and outside the env.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cbf_gym.certificates import (
+    BarrierTerms,
+    QuadraticCLF,
+    hocbf_fixed_speed,
+    rear_axle_cbf,
+    traditional_cbf,
+    wall_cbf,
+)
+from cbf_gym.params import BARRIER_KINDS, Params
+from cbf_gym.qp import QPAssembler, QPProblem
+from cbf_gym.solvers import QPResult, QPSolver, make_solver
+
+__all__ = ["CLFCBFQP", "Walls", "brake_action"]
+
+
+@dataclass(frozen=True)
+class Walls:
+    """Half-plane walls ``n_j·c ≤ d_j`` on the robot centre c.
+
+    Attributes:
+        normals: Outward unit normals, shape (W, 2).
+        offsets: d_j [m], shape (W,).
+    """
+
+    normals: NDArray[np.float64]
+    offsets: NDArray[np.float64]
+
+    @staticmethod
+    def box(x_min: float, x_max: float, y_min: float, y_max: float) -> Walls:
+        """The four walls of the rectangle [x_min, x_max] × [y_min, y_max] [m]."""
+        if not (x_min < x_max and y_min < y_max):
+            raise ValueError(f"arena must have x_min < x_max and y_min < y_max, got "
+                             f"{(x_min, x_max, y_min, y_max)}")
+        normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        offsets = np.array([x_max, -x_min, y_max, -y_min], dtype=np.float64)
+        return Walls(normals, offsets)
+
+    def __len__(self) -> int:
+        return int(self.offsets.shape[0])
+
+
+def brake_action() -> NDArray[np.float64]:
+    """The braking fallback: (v, ω) = (0, 0) [m/s, rad/s]."""
+    return np.zeros(2)
+
+
+class CLFCBFQP:
+    """The paper's CLF-CBF-QP (eq. optimal_problem), or its pure CBF filter form.
+
+    Args:
+        params: All parameters (robot geometry and bounds, weights, gains, solver).
+        barrier: ``"rear_axle"`` (the paper's CBF), ``"traditional"`` (Remark 2, no ω in L_g h) or
+            ``"hocbf"`` (Remark 3, linear speed fixed at ``params.controller.hocbf_speed``).
+        clf: Include the relaxed CLF row and the ½uᵀHu term (the paper's controller). Without it
+            the QP is the minimally invasive filter ``min (u − u_ref)ᵀQ(u − u_ref)``.
+        margin: Extra clearance added to every safe radius and to the robot radius for walls [m].
+        max_barriers: Barrier rows reserved (default ``params.solver.max_barriers``).
+        solver: A back end; default built from ``params.solver``.
+
+    Example:
+        >>> import numpy as np
+        >>> ctrl = CLFCBFQP()
+        >>> res = ctrl.solve(np.zeros(3), np.array([5.0, 4.0, 0.0]), np.array([[2.0, 2.0]]),
+        ...                  np.zeros((1, 2)), np.array([0.4]), u_ref=np.zeros(2))
+        >>> res.ok
+        True
+    """
+
+    def __init__(
+        self,
+        params: Params | None = None,
+        barrier: str = "rear_axle",
+        clf: bool = True,
+        margin: float = 0.0,
+        max_barriers: int | None = None,
+        solver: QPSolver | None = None,
+    ) -> None:
+        self.params = params if params is not None else Params()
+        if barrier not in BARRIER_KINDS:
+            raise ValueError(f"barrier must be one of {BARRIER_KINDS}, got {barrier!r}")
+        if not np.isfinite(margin) or margin < 0:
+            raise ValueError(f"margin must be finite and >= 0, got {margin!r}")
+        self.barrier = barrier
+        self.use_clf = bool(clf)
+        self.margin = float(margin)
+        c = self.params.controller
+        self.clf = QuadraticCLF(c.P)
+        self.assembler = QPAssembler(
+            c.H if self.use_clf else None, c.Q, c.slack_weight,
+            max_barriers or self.params.solver.max_barriers,
+        )
+        self.solver: QPSolver = solver if solver is not None else make_solver(self.params.solver)
+        r = self.params.robot
+        self._u_hi = np.array([r.v_max, r.omega_max])
+        self._u_lo = -self._u_hi
+        if barrier == "hocbf":
+            self._u_lo = np.array([c.hocbf_speed, -r.omega_max])
+            self._u_hi = np.array([c.hocbf_speed, r.omega_max])
+        self.last_problem: QPProblem | None = None
+
+    @property
+    def max_barriers(self) -> int:
+        """Barrier rows available (obstacles plus walls)."""
+        return self.assembler.layout.max_barriers
+
+    def reset(self) -> None:
+        """Forget solver warm starts."""
+        self.solver.reset()
+
+    def barriers(
+        self,
+        state: NDArray[np.float64],
+        positions: NDArray[np.float64],
+        velocities: NDArray[np.float64],
+        radii: NDArray[np.float64],
+        walls: Walls | None = None,
+    ) -> BarrierTerms:
+        """Barrier terms of every obstacle (then every wall) for this controller's CBF kind."""
+        r = self.params.robot
+        safe = np.asarray(radii, dtype=np.float64) + r.radius + self.margin
+        if self.barrier == "rear_axle":
+            terms = rear_axle_cbf(state, r.lookahead, positions, velocities, safe)
+        elif self.barrier == "traditional":
+            terms = traditional_cbf(state, positions, velocities, safe)
+        else:
+            terms = hocbf_fixed_speed(state, self.params.controller.hocbf_speed,
+                                      self.params.controller.alpha, positions, velocities, safe)
+        if walls is not None and len(walls):
+            lookahead = 0.0 if self.barrier != "rear_axle" else r.lookahead
+            terms = BarrierTerms.concatenate(
+                terms, wall_cbf(state, lookahead, walls.normals, walls.offsets, r.radius + self.margin)
+            )
+        return terms
+
+    def solve(
+        self,
+        state: ArrayLike,
+        goal: ArrayLike,
+        positions: ArrayLike,
+        velocities: ArrayLike,
+        radii: ArrayLike,
+        u_ref: ArrayLike,
+        walls: Walls | None = None,
+    ) -> QPResult:
+        """Solve one QP.
+
+        Args:
+            state: Rear-axle pose (x [m], y [m], θ [rad]).
+            goal: Goal pose (x [m], y [m], θ [rad]) (unused without the CLF row).
+            positions: Obstacle centres (N, 2) [m].
+            velocities: Obstacle velocities (N, 2) [m/s].
+            radii: Obstacle radii (N,) [m].
+            u_ref: The tracked control: the previous control (paper) or a proposal (filter).
+            walls: Optional arena walls, added as barriers after the obstacles.
+
+        Returns:
+            The solver's :class:`QPResult`; ``u`` is NaN unless ``ok``.
+        """
+        state = np.asarray(state, dtype=np.float64)
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+        velocities = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
+        radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+        n_total = positions.shape[0] + (len(walls) if walls is not None else 0)
+        if n_total > self.max_barriers:
+            raise ValueError(
+                f"{n_total} obstacles and walls exceed max_barriers={self.max_barriers}; "
+                "raise SolverParams.max_barriers"
+            )
+        terms = self.barriers(state, positions, velocities, radii, walls)
+        clf = None
+        if self.use_clf:
+            clf = self.clf.evaluate(state, np.asarray(goal, dtype=np.float64))
+        u_ref = np.asarray(u_ref, dtype=np.float64)
+        problem = self.assembler.assemble(
+            u_ref, clf, terms, self.params.controller.alpha, self._u_lo, self._u_hi,
+            gamma=self.params.controller.gamma,
+        )
+        self.last_problem = problem
+        return self.solver.solve(problem)

@@ -1,0 +1,286 @@
+"""All physical, controller, simulation and solver parameters of cbf-gym, in one place.
+
+Every parameter lives in a frozen, validated dataclass with its unit in the comment. The defaults are
+the paper's Table I (Huang et al., "Obstacle Avoidance for Unicycle-Modelled Mobile Robots with
+Time-varying Control Barrier Functions") plus the weights the paper leaves open (P, H, Q), which we
+chose and verified on both paper scenarios (see ``DESIGN.md`` and ``tests/test_paper.py``).
+
+The environment, the safety filter, the controllers and the docs all read these objects; nothing is
+duplicated elsewhere. Invalid values raise :class:`ValueError` naming the field.
+
+Example:
+    >>> from cbf_gym.params import Params
+    >>> params = Params()
+    >>> params.robot.v_max
+    2.0
+    >>> params.controller.P.shape
+    (3, 3)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "BarrierKind",
+    "ControllerParams",
+    "Params",
+    "RobotParams",
+    "SimParams",
+    "SolverParams",
+]
+
+BarrierKind = Literal["rear_axle", "traditional", "hocbf"]
+BARRIER_KINDS: tuple[str, ...] = ("rear_axle", "traditional", "hocbf")
+BACKENDS: tuple[str, ...] = ("daqp", "osqp")
+
+
+def _check_positive(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise TypeError(f"{type(obj).__name__}.{name} must be a real number, got {type(value).__name__}")
+        if not math.isfinite(float(value)) or float(value) <= 0.0:
+            raise ValueError(f"{type(obj).__name__}.{name} must be finite and > 0, got {value!r}")
+        object.__setattr__(obj, name, float(value))
+
+
+def _frozen_matrix(obj: Any, name: str, shape: tuple[int, int], positive_definite: bool) -> None:
+    """Convert field ``name`` to a read-only float64 matrix and validate it."""
+    raw = getattr(obj, name)
+    try:
+        mat = np.array(raw, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{type(obj).__name__}.{name} must be a {shape} matrix of numbers") from exc
+    if mat.shape != shape:
+        raise ValueError(f"{type(obj).__name__}.{name} must have shape {shape}, got {mat.shape}")
+    if not np.all(np.isfinite(mat)):
+        raise ValueError(f"{type(obj).__name__}.{name} must be finite")
+    if not np.allclose(mat, mat.T, rtol=0.0, atol=1e-12):
+        raise ValueError(f"{type(obj).__name__}.{name} must be symmetric")
+    if positive_definite and np.linalg.eigvalsh(mat).min() <= 0.0:
+        raise ValueError(f"{type(obj).__name__}.{name} must be positive definite")
+    mat.setflags(write=False)
+    object.__setattr__(obj, name, mat)
+
+
+@dataclass(frozen=True, eq=False)
+class _Frozen:
+    """Base with value equality that also works for the numpy matrix fields."""
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        for f in fields(self):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray):
+                if not np.array_equal(a, b):
+                    return False
+            elif a != b:
+                return False
+        return True
+
+    def __hash__(self) -> int:
+        values = (getattr(self, f.name) for f in fields(self))
+        return hash(tuple(v.tobytes() if isinstance(v, np.ndarray) else v for v in values))
+
+    def replace(self, **changes: Any) -> Any:
+        """Return a copy with ``changes`` applied (and validated)."""
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True, eq=False)
+class RobotParams(_Frozen):
+    """The robot: a disc whose centre lies ``lookahead`` ahead of the rear-axle point.
+
+    Attributes:
+        radius: Robot disc radius r_r [m].
+        lookahead: Distance l from the rear axle to the disc centre [m].
+        v_max: Linear speed bound, v in [-v_max, v_max] [m/s].
+        omega_max: Turn-rate bound, omega in [-omega_max, omega_max] [rad/s].
+    """
+
+    radius: float = 0.25  # [m]
+    lookahead: float = 0.15  # [m]
+    v_max: float = 2.0  # [m/s]
+    omega_max: float = 1.5  # [rad/s]
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "radius", "lookahead", "v_max", "omega_max")
+
+    @property
+    def u_max(self) -> NDArray[np.float64]:
+        """Upper input bound (v_max [m/s], omega_max [rad/s])."""
+        return np.array([self.v_max, self.omega_max])
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerParams(_Frozen):
+    """Weights and class-K gains of the CLF-CBF-QP.
+
+    The QP is ``min ½uᵀHu + p·δ² + (u − u_ref)ᵀQ(u − u_ref)`` subject to the relaxed CLF row
+    ``L_fV + L_gV·u + γV ≤ δ``, one CBF row ``L_fh + L_gh·u + ∂h/∂t + αh ≥ 0`` per obstacle and the box.
+
+    Attributes:
+        P: CLF weight on the pose error e = (x − x_g [m], y − y_g [m], θ − θ_g [rad]); symmetric positive
+            definite with x/θ and y/θ cross terms [1/m², 1/(m·rad), 1/rad²].
+        H: Control-effort weight on u = (v, ω) (symmetric positive semi-definite) [s²/m², s²/rad²].
+        Q: Smoothing weight on u − u_ref (symmetric positive definite) [s²/m², s²/rad²].
+        slack_weight: p, the weight of the CLF relaxation δ² [dimensionless].
+        alpha: α, linear class-K gain of every CBF condition [1/s].
+        gamma: γ, linear class-K gain of the CLF decay condition [1/s].
+        hocbf_speed: Fixed linear speed of the HOCBF baseline (the paper's Remark 3) [m/s].
+        intervention_threshold: ‖u_executed − u_proposed‖ above which a filter step counts as an
+            intervention [in the units of u; mixed m/s and rad/s].
+    """
+
+    P: Any = ((0.06, 0.0, -0.06), (0.0, 1.0, 0.12), (-0.06, 0.12, 0.09))
+    H: Any = ((0.03, 0.0), (0.0, 0.5))
+    Q: Any = ((0.6, 0.0), (0.0, 0.5))
+    slack_weight: float = 1000.0
+    alpha: float = 1.5  # [1/s]
+    gamma: float = 0.5  # [1/s]
+    hocbf_speed: float = 1.0  # [m/s]
+    intervention_threshold: float = 1e-3
+
+    def __post_init__(self) -> None:
+        _frozen_matrix(self, "P", (3, 3), positive_definite=True)
+        _frozen_matrix(self, "H", (2, 2), positive_definite=False)
+        if np.linalg.eigvalsh(self.H).min() < 0.0:
+            raise ValueError("ControllerParams.H must be positive semi-definite")
+        _frozen_matrix(self, "Q", (2, 2), positive_definite=True)
+        _check_positive(self, "slack_weight", "alpha", "gamma", "hocbf_speed", "intervention_threshold")
+
+
+@dataclass(frozen=True, eq=False)
+class SimParams(_Frozen):
+    """Time discretisation and episode length.
+
+    Attributes:
+        dt: Control period; the control is held constant (zero-order hold) over it [s].
+        t_max: Episode length [s].
+        goal_tolerance: Rear-axle distance to the goal that counts as arrival [m].
+    """
+
+    dt: float = 0.1  # [s]
+    t_max: float = 30.0  # [s]
+    goal_tolerance: float = 0.1  # [m]
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "dt", "t_max", "goal_tolerance")
+        if self.dt > self.t_max:
+            raise ValueError(f"SimParams.dt ({self.dt}) must not exceed SimParams.t_max ({self.t_max})")
+
+    @property
+    def max_steps(self) -> int:
+        """Number of control steps in one episode, round(t_max / dt)."""
+        return round(self.t_max / self.dt)
+
+
+@dataclass(frozen=True, eq=False)
+class SolverParams(_Frozen):
+    """QP back end and its accuracy settings.
+
+    Attributes:
+        backend: ``"daqp"`` (dense dual active-set, exact; the default, see README) or ``"osqp"``.
+        max_barriers: Rows reserved for barriers (obstacles and walls); the sparsity pattern is fixed
+            to this size so one solver instance is set up once [count].
+        eps_abs: OSQP absolute tolerance (polishing then makes the solution exact).
+        eps_rel: OSQP relative tolerance.
+        max_iter: Iteration limit of either back end; reaching it is a failure [count].
+        polishing: Whether OSQP polishes its solution (recommended: exact active-set refinement).
+        feasibility_tol: Largest constraint violation a returned solution may have; a worse one is
+            reported as a failure [units of the normalised rows].
+    """
+
+    backend: str = "daqp"
+    max_barriers: int = 16
+    eps_abs: float = 1e-7
+    eps_rel: float = 1e-7
+    max_iter: int = 10000
+    polishing: bool = True
+    feasibility_tol: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"SolverParams.backend must be one of {BACKENDS}, got {self.backend!r}")
+        for name in ("max_barriers", "max_iter"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"SolverParams.{name} must be a positive integer, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        _check_positive(self, "eps_abs", "eps_rel", "feasibility_tol")
+        if not isinstance(self.polishing, bool):
+            raise TypeError("SolverParams.polishing must be a bool")
+
+
+@dataclass(frozen=True, eq=False)
+class Params(_Frozen):
+    """The complete parameter set: robot, controller, simulation and solver.
+
+    Attributes:
+        robot: Geometry and input bounds.
+        controller: QP weights and gains.
+        sim: Time step and horizon.
+        solver: QP back end settings.
+    """
+
+    robot: RobotParams = field(default_factory=RobotParams)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    sim: SimParams = field(default_factory=SimParams)
+    solver: SolverParams = field(default_factory=SolverParams)
+
+    def __post_init__(self) -> None:
+        for name, cls in (
+            ("robot", RobotParams),
+            ("controller", ControllerParams),
+            ("sim", SimParams),
+            ("solver", SolverParams),
+        ):
+            if not isinstance(getattr(self, name), cls):
+                raise TypeError(f"Params.{name} must be a {cls.__name__}")
+
+    def table(self) -> list[tuple[str, str, str]]:
+        """Rows (symbol, meaning, value with unit) of the parameter table, for docs and notebooks."""
+        r, c, s = self.robot, self.controller, self.sim
+        return [
+            ("r_r", "robot radius", f"{r.radius:g} m"),
+            ("l", "rear axle to centre", f"{r.lookahead:g} m"),
+            ("v_max", "max linear speed", f"{r.v_max:g} m/s"),
+            ("ω_max", "max angular speed", f"{r.omega_max:g} rad/s"),
+            ("p", "slack weight", f"{c.slack_weight:g}"),
+            ("α", "CBF class-K gain", f"{c.alpha:g} 1/s"),
+            ("γ", "CLF class-K gain", f"{c.gamma:g} 1/s"),
+            ("Δt", "time step", f"{s.dt:g} s"),
+            ("t_max", "episode length", f"{s.t_max:g} s"),
+            ("P", "CLF weight", np.array2string(c.P, separator=", ")),
+            ("H", "effort weight", np.array2string(c.H, separator=", ")),
+            ("Q", "smoothing weight", np.array2string(c.Q, separator=", ")),
+        ]
+
+
+def as_vector(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:
+    """Convert ``value`` to a finite float64 vector of length ``size`` or raise naming ``name``.
+
+    Args:
+        value: Anything numpy can turn into a 1-D array.
+        size: Required length.
+        name: Field name used in the error message.
+
+    Returns:
+        A new float64 array of shape ``(size,)``.
+    """
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a sequence of {size} numbers") from exc
+    if arr.shape != (size,):
+        raise ValueError(f"{name} must have shape ({size},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr.copy()
