@@ -190,18 +190,19 @@ class SolverParams(_Frozen):
         backend: ``"daqp"`` (dense dual active-set, exact; the default, see README) or ``"osqp"``.
         max_barriers: Rows reserved for barriers (obstacles and walls); the sparsity pattern is fixed
             to this size so one solver instance is set up once [count].
-        eps_abs: OSQP absolute tolerance (polishing then makes the solution exact).
+        eps_abs: OSQP absolute tolerance; the exact polish step then removes the remaining error.
         eps_rel: OSQP relative tolerance.
         max_iter: Iteration limit of either back end; reaching it is a failure [count].
-        polishing: Whether OSQP polishes its solution (recommended: exact active-set refinement).
+        polishing: Whether OSQP's answer is polished: the KKT system of its active set is solved
+            exactly and accepted when primal and dual feasible (recommended).
         feasibility_tol: Largest constraint violation a returned solution may have; a worse one is
             reported as a failure [units of the normalised rows].
     """
 
     backend: str = "daqp"
     max_barriers: int = 16
-    eps_abs: float = 1e-7
-    eps_rel: float = 1e-7
+    eps_abs: float = 1e-6
+    eps_rel: float = 1e-6
     max_iter: int = 10000
     polishing: bool = True
     feasibility_tol: float = 1e-6

@@ -123,8 +123,11 @@ def _finish(
     l_b = problem.l[rows][:n]
     slack = problem.A[rows][:n] @ z - l_b
     active = tuple(int(i) for i in np.flatnonzero(np.isfinite(l_b) & (slack <= _ACTIVE_TOL)))
+    # Clip the input to its box: removes round-off overshoot (≤ feasibility_tol) of iterative solvers.
+    box = problem.layout.box_rows
+    u_opt = np.clip(z[:2], problem.l[box], problem.u[box])
     return QPResult(
-        u=z[:2].copy(),
+        u=u_opt,
         delta=float(z[2]),
         status=status,
         active=active,
@@ -195,6 +198,48 @@ class DAQPSolver:
                        elapsed, self.params.feasibility_tol)
 
 
+def _polish(problem: QPProblem, z: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Exact active-set refinement of an ADMM answer (OSQP's own polishing, done in numpy).
+
+    The rows whose dual ``y`` is non-zero are taken as active at the bound its sign names
+    (OSQP's convention: y < 0 at a lower bound, y > 0 at an upper bound); the KKT system of that
+    active set is solved exactly. The result is accepted only if it is primal feasible and its
+    multipliers keep their signs, i.e. it is the QP's exact optimum; otherwise ``None``.
+    """
+    tol = 1e-7 * max(1.0, float(np.abs(y).max(initial=0.0)))
+    lower = (y < -tol) & np.isfinite(problem.l)
+    upper = (y > tol) & np.isfinite(problem.u) & ~lower
+    idx = np.flatnonzero(lower | upper)
+    if idx.shape[0] > 1:
+        # Keep a linearly independent subset (duplicate obstacles give duplicate rows), strongest
+        # multipliers first.
+        idx = idx[np.argsort(-np.abs(y[idx]), kind="stable")]
+        chosen: list[int] = []
+        for i in idx:
+            if np.linalg.matrix_rank(problem.A[[*chosen, i]], tol=1e-9) == len(chosen) + 1:
+                chosen.append(int(i))
+            if len(chosen) == 3:
+                break
+        idx = np.array(sorted(chosen), dtype=np.intp)
+    bounds = np.where(lower[idx], problem.l[idx], problem.u[idx])
+    M = problem.A[idx]
+    k = idx.shape[0]
+    K = np.zeros((3 + k, 3 + k))
+    K[:3, :3] = problem.P
+    K[:3, 3:] = M.T
+    K[3:, :3] = M
+    try:
+        sol = np.linalg.solve(K, np.concatenate((-problem.q, bounds)))
+    except np.linalg.LinAlgError:
+        return None
+    zp, lam = sol[:3], sol[3:]
+    signs = np.where(lower[idx], -1.0, 1.0)
+    equality = problem.l[idx] == problem.u[idx]
+    if np.any((lam * signs < -1e-9) & ~equality) or problem.violation(zp) > 1e-9:
+        return None
+    return zp
+
+
 class OSQPSolver:
     """OSQP 1.x set up once on the layout's fixed pattern, then updated and warm-started.
 
@@ -251,8 +296,8 @@ class OSQPSolver:
         solver.setup(
             Pu, problem.q.copy(), A, problem.l.copy(), problem.u.copy(),
             eps_abs=p.eps_abs, eps_rel=p.eps_rel, max_iter=p.max_iter,
-            polishing=p.polishing, warm_starting=True, verbose=False,
-            eps_prim_inf=1e-7, eps_dual_inf=1e-7, polish_refine_iter=5,
+            polishing=False, warm_starting=True, verbose=False,
+            eps_prim_inf=1e-7, eps_dual_inf=1e-7,
         )
         self._solver = solver
         self._key = (problem.layout.n_rows, problem.P.tobytes())
@@ -269,7 +314,6 @@ class OSQPSolver:
                 q=problem.q, Ax=problem.A[rows, cols], l=problem.l, u=problem.u
             )
         res = self._solver.solve(raise_error=False)  # type: ignore[attr-defined]
-        elapsed = time.perf_counter() - t0
         S = self._osqp.SolverStatus
         raw = res.info.status_val
         if raw == S.OSQP_SOLVED:
@@ -282,10 +326,16 @@ class OSQPSolver:
             status = SolveStatus.INACCURATE
         else:
             status = SolveStatus.FAILED
+        z = None if res.x is None else np.asarray(res.x, dtype=np.float64)
+        polish = self.params.polishing and status in (SolveStatus.SOLVED, SolveStatus.INACCURATE)
+        if polish and z is not None and res.y is not None:
+            polished = _polish(problem, z, np.asarray(res.y, dtype=np.float64))
+            if polished is not None:
+                z, status = polished, SolveStatus.SOLVED
+        elapsed = time.perf_counter() - t0
         if status is not SolveStatus.SOLVED:
             # A failed solve leaves garbage (≈2e9) in the warm start: start the next one clean.
             self.reset()
-        z = None if res.x is None else np.asarray(res.x, dtype=np.float64)
         return _finish(problem, z, status, int(res.info.iter), elapsed, self.params.feasibility_tol)
 
 
