@@ -21,7 +21,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Protocol
 
+import daqp
 import numpy as np
+import osqp
+import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from cbf_gym.params import SolverParams
@@ -152,10 +155,7 @@ class DAQPSolver:
     name = "daqp"
 
     def __init__(self, params: SolverParams | None = None) -> None:
-        import daqp
-
         self.params = params or SolverParams(backend="daqp")
-        self._daqp = daqp
 
     def reset(self) -> None:
         """Nothing to forget: each solve starts from the empty active set."""
@@ -177,7 +177,7 @@ class DAQPSolver:
         sense = np.zeros(lo.shape[0], dtype=np.intc)
         sense[lo == hi] = 5  # equality (a fixed input, as in the HOCBF baseline)
         t0 = time.perf_counter()
-        z, _, flag, info = self._daqp.solve(
+        z, _, flag, info = daqp.solve(
             problem.P, problem.q, A, hi, lo, sense,
             iter_limit=self.params.max_iter, primal_tol=min(1e-9, self.params.feasibility_tol),
         )
@@ -256,10 +256,7 @@ class OSQPSolver:
     name = "osqp"
 
     def __init__(self, params: SolverParams | None = None) -> None:
-        import osqp
-
         self.params = params or SolverParams(backend="osqp")
-        self._osqp = osqp
         self._solver: object | None = None
         self._key: tuple[int, bytes] | None = None
         self._index: tuple[NDArray[np.intp], NDArray[np.intp]] | None = None
@@ -268,14 +265,7 @@ class OSQPSolver:
         state = self.__dict__.copy()
         state["_solver"] = None
         state["_key"] = None
-        state["_osqp"] = None
         return state
-
-    def __setstate__(self, state: dict[str, object]) -> None:
-        import osqp
-
-        self.__dict__.update(state)
-        self._osqp = osqp
 
     def reset(self) -> None:
         """Drop the warm start (the next solve sets OSQP up afresh)."""
@@ -283,15 +273,13 @@ class OSQPSolver:
         self._key = None
 
     def _setup(self, problem: QPProblem) -> None:
-        import scipy.sparse as sp
-
         rows, cols = problem.layout.csc_index()
         self._index = (rows, cols)
         m = problem.layout.n_rows
         A = sp.csc_matrix((np.ones(rows.shape[0]), (rows, cols)), shape=(m, 3))
         A.data[:] = problem.A[rows, cols]
         Pu = sp.csc_matrix(np.triu(problem.P))  # P is fixed per assembler: never updated
-        solver = self._osqp.OSQP()
+        solver = osqp.OSQP()
         p = self.params
         solver.setup(
             Pu, problem.q.copy(), A, problem.l.copy(), problem.u.copy(),
@@ -314,7 +302,7 @@ class OSQPSolver:
                 q=problem.q, Ax=problem.A[rows, cols], l=problem.l, u=problem.u
             )
         res = self._solver.solve(raise_error=False)  # type: ignore[attr-defined]
-        S = self._osqp.SolverStatus
+        S = osqp.SolverStatus
         raw = res.info.status_val
         if raw == S.OSQP_SOLVED:
             status = SolveStatus.SOLVED
