@@ -101,6 +101,11 @@ class QPSolver(Protocol):
         ...
 
 
+def _used_rows(problem: QPProblem) -> NDArray[np.intp]:
+    """Rows with at least one finite bound (the only ones that constrain z)."""
+    return np.flatnonzero(np.isfinite(problem.l) | np.isfinite(problem.u))
+
+
 def _finish(
     problem: QPProblem,
     z: NDArray[np.float64] | None,
@@ -108,27 +113,29 @@ def _finish(
     iterations: int,
     solve_time: float,
     feasibility_tol: float,
+    objective: float | None = None,
+    used: NDArray[np.intp] | None = None,
 ) -> QPResult:
-    """Validate a back end's answer and package it."""
-    h = problem.barrier_values.copy()
-    if status is SolveStatus.SOLVED and (z is None or not np.all(np.isfinite(z))):
+    """Validate a back end's answer and package it (a hot path: only the rows in use are checked)."""
+    h = problem.barrier_values
+    if status is SolveStatus.SOLVED and (z is None or not np.isfinite(z).all()):
         status = SolveStatus.FAILED
-    violation = float("nan")
-    if status is SolveStatus.SOLVED:
-        assert z is not None
-        violation = problem.violation(z)
-        if violation > feasibility_tol:
-            status = SolveStatus.INACCURATE
     if status is not SolveStatus.SOLVED or z is None:
-        return QPResult(_NAN2, float("nan"), status, (), h, iterations, solve_time, violation=violation)
-    n = problem.n_barriers
-    rows = problem.layout.barrier_rows
-    l_b = problem.l[rows][:n]
-    slack = problem.A[rows][:n] @ z - l_b
-    active = tuple(int(i) for i in np.flatnonzero(np.isfinite(l_b) & (slack <= _ACTIVE_TOL)))
+        return QPResult(_NAN2, float("nan"), status, (), h, iterations, solve_time)
+    if used is None:
+        used = _used_rows(problem)
+    Az = problem.A[used] @ z
+    lo, hi = problem.l[used], problem.u[used]
+    violation = max(0.0, float((lo - Az).max(initial=0.0)), float((Az - hi).max(initial=0.0)))
+    if violation > feasibility_tol:
+        return QPResult(_NAN2, float("nan"), SolveStatus.INACCURATE, (), h, iterations, solve_time,
+                        violation=violation)
+    first = problem.layout.barrier_rows.start
+    is_barrier = (used >= first) & (used < first + problem.n_barriers)
+    active = tuple((used[is_barrier & (Az - lo <= _ACTIVE_TOL)] - first).tolist())
     # Clip the input to its box: removes round-off overshoot (≤ feasibility_tol) of iterative solvers.
     box = problem.layout.box_rows
-    u_opt = np.clip(z[:2], problem.l[box], problem.u[box])
+    u_opt = np.minimum(np.maximum(z[:2], problem.l[box]), problem.u[box])
     return QPResult(
         u=u_opt,
         delta=float(z[2]),
@@ -137,9 +144,19 @@ def _finish(
         h=h,
         iterations=iterations,
         solve_time=solve_time,
-        objective=problem.objective(z),
+        objective=problem.objective(z) if objective is None else float(objective),
         violation=violation,
     )
+
+
+_DAQP_STATUS = {
+    1: SolveStatus.SOLVED,  # optimal
+    2: SolveStatus.SOLVED,  # soft optimal
+    -1: SolveStatus.INFEASIBLE,
+    -2: SolveStatus.MAX_ITER,  # cycling
+    -3: SolveStatus.FAILED,  # unbounded
+    -4: SolveStatus.MAX_ITER,  # iteration limit
+}
 
 
 class DAQPSolver:
@@ -156,71 +173,66 @@ class DAQPSolver:
 
     def __init__(self, params: SolverParams | None = None) -> None:
         self.params = params or SolverParams(backend="daqp")
+        self._primal_tol = min(1e-9, self.params.feasibility_tol)
+        self._senses: dict[tuple[int, bool, bool], NDArray[np.intc]] = {}
 
     def reset(self) -> None:
         """Nothing to forget: each solve starts from the empty active set."""
 
     def solve(self, problem: QPProblem) -> QPResult:
         """Solve ``problem`` exactly; see :class:`QPResult`."""
+        t0 = time.perf_counter()
         lay = problem.layout
         box = lay.box_rows
         rows = lay.barrier_rows
         n = problem.n_barriers
-        use = np.flatnonzero(np.isfinite(problem.l[rows][:n])) + rows.start
-        if np.isfinite(problem.u[0]):
+        first = rows.start
+        use = np.flatnonzero(problem.l[first:first + n] > -np.inf) + first
+        if problem.u[0] < np.inf:
             use = np.concatenate(([0], use))
-        A = np.ascontiguousarray(problem.A[use])
-        lo = np.concatenate((problem.l[box], [-1e30], problem.l[use]))
-        hi = np.concatenate((problem.u[box], [1e30], problem.u[use]))
-        lo[~np.isfinite(lo)] = -1e30
-        hi[~np.isfinite(hi)] = 1e30
-        sense = np.zeros(lo.shape[0], dtype=np.intc)
-        sense[lo == hi] = 5  # equality (a fixed input, as in the HOCBF baseline)
-        t0 = time.perf_counter()
-        z, _, flag, info = daqp.solve(
-            problem.P, problem.q, A, hi, lo, sense,
-            iter_limit=self.params.max_iter, primal_tol=min(1e-9, self.params.feasibility_tol),
-        )
+        A = problem.A[use]
+        m = use.shape[0]
+        lo = np.empty(3 + m)
+        hi = np.empty(3 + m)
+        lo[:2], hi[:2] = problem.l[box], problem.u[box]
+        lo[2], hi[2] = -1e30, 1e30
+        lo[3:] = problem.l[use]
+        hi[3:] = np.minimum(problem.u[use], 1e30)
+        np.maximum(lo, -1e30, out=lo)
+        sense = self._sense(3 + m, lo[:2] == hi[:2])
+        z, fval, flag, info = daqp.solve(problem.P, problem.q, A, hi, lo, sense, iter_limit=self.params.max_iter,
+                                         primal_tol=self._primal_tol)
         elapsed = time.perf_counter() - t0
-        if flag in (1, 2):  # optimal / soft-optimal
-            status = SolveStatus.SOLVED
-        elif flag == -1:
-            status = SolveStatus.INFEASIBLE
-        elif flag == -2:
-            status = SolveStatus.MAX_ITER  # cycling
-        elif flag == -3:
-            status = SolveStatus.FAILED  # unbounded
-        elif flag == -4:
-            status = SolveStatus.MAX_ITER
-        else:
-            status = SolveStatus.FAILED
-        return _finish(problem, np.asarray(z, dtype=np.float64), status, int(info["iterations"]),
-                       elapsed, self.params.feasibility_tol)
+        status = _DAQP_STATUS.get(int(flag), SolveStatus.FAILED)
+        used = np.concatenate((use, np.arange(box.start, box.stop)))
+        return _finish(problem, np.asarray(z, dtype=np.float64), status, int(info["iterations"]), elapsed,
+                       self.params.feasibility_tol, objective=fval, used=used)
+
+    def _sense(self, size: int, fixed: NDArray[np.bool_]) -> NDArray[np.intc]:
+        """Constraint types for daqp: 5 (equality) for a fixed input, else 0; cached per size."""
+        key = (size, bool(fixed[0]), bool(fixed[1]))
+        sense = self._senses.get(key)
+        if sense is None:
+            sense = np.zeros(size, dtype=np.intc)
+            sense[:2][fixed] = 5
+            self._senses[key] = sense
+        return sense
 
 
-def _polish(problem: QPProblem, z: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Exact active-set refinement of an ADMM answer (OSQP's own polishing, done in numpy).
+def _independent_rows(A: NDArray[np.float64], idx: NDArray[np.intp], weight: NDArray[np.float64]) -> NDArray[np.intp]:
+    """A linearly independent subset of rows ``idx`` of ``A`` (at most 3), largest ``weight`` first."""
+    order = idx[np.argsort(-weight, kind="stable")]
+    chosen: list[int] = []
+    for i in order:
+        if np.linalg.matrix_rank(A[[*chosen, i]], tol=1e-9) == len(chosen) + 1:
+            chosen.append(int(i))
+        if len(chosen) == 3:
+            break
+    return np.array(sorted(chosen), dtype=np.intp)
 
-    The rows whose dual ``y`` is non-zero are taken as active at the bound its sign names
-    (OSQP's convention: y < 0 at a lower bound, y > 0 at an upper bound); the KKT system of that
-    active set is solved exactly. The result is accepted only if it is primal feasible and its
-    multipliers keep their signs, i.e. it is the QP's exact optimum; otherwise ``None``.
-    """
-    tol = 1e-7 * max(1.0, float(np.abs(y).max(initial=0.0)))
-    lower = (y < -tol) & np.isfinite(problem.l)
-    upper = (y > tol) & np.isfinite(problem.u) & ~lower
-    idx = np.flatnonzero(lower | upper)
-    if idx.shape[0] > 1:
-        # Keep a linearly independent subset (duplicate obstacles give duplicate rows), strongest
-        # multipliers first.
-        idx = idx[np.argsort(-np.abs(y[idx]), kind="stable")]
-        chosen: list[int] = []
-        for i in idx:
-            if np.linalg.matrix_rank(problem.A[[*chosen, i]], tol=1e-9) == len(chosen) + 1:
-                chosen.append(int(i))
-            if len(chosen) == 3:
-                break
-        idx = np.array(sorted(chosen), dtype=np.intp)
+
+def _kkt_point(problem: QPProblem, idx: NDArray[np.intp], lower: NDArray[np.bool_]) -> NDArray[np.float64] | None:
+    """The exact optimum for active set ``idx`` if it is primal and dual feasible, else ``None``."""
     bounds = np.where(lower[idx], problem.l[idx], problem.u[idx])
     M = problem.A[idx]
     k = idx.shape[0]
@@ -238,6 +250,28 @@ def _polish(problem: QPProblem, z: NDArray[np.float64], y: NDArray[np.float64]) 
     if np.any((lam * signs < -1e-9) & ~equality) or problem.violation(zp) > 1e-9:
         return None
     return zp
+
+
+def _polish(problem: QPProblem, z: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Exact active-set refinement of an ADMM answer (OSQP's own polishing, done in numpy).
+
+    The rows whose dual ``y`` is non-zero are taken as active at the bound its sign names
+    (OSQP's convention: y < 0 at a lower bound, y > 0 at an upper bound); the KKT system of that
+    active set is solved exactly. The result is accepted only if it is primal feasible and its
+    multipliers keep their signs, i.e. it is the QP's exact optimum; otherwise ``None``. Linearly
+    dependent active rows (duplicate obstacles) are thinned to an independent subset first.
+    """
+    tol = 1e-7 * max(1.0, float(np.abs(y).max(initial=0.0)))
+    lower = (y < -tol) & np.isfinite(problem.l)
+    upper = (y > tol) & np.isfinite(problem.u) & ~lower
+    idx = np.flatnonzero(lower | upper)
+    if idx.shape[0] <= 3:
+        zp = _kkt_point(problem, idx, lower)
+        if zp is not None:
+            return zp
+    if idx.shape[0] <= 1:
+        return None
+    return _kkt_point(problem, _independent_rows(problem.A, idx, np.abs(y[idx])), lower)
 
 
 class OSQPSolver:
