@@ -275,3 +275,55 @@ def wall_cbf(
     Lgh[:, 1] = -lookahead * (normals[:, 1] * c - normals[:, 0] * s)
     zeros = np.zeros_like(h)
     return BarrierTerms(h=h, Lfh=zeros, Lgh=Lgh, dhdt=zeros.copy())
+
+
+def point_barriers(
+    state: NDArray[np.float64],
+    lookahead: float,
+    positions: NDArray[np.float64],
+    velocities: NDArray[np.float64],
+    safe_radii: NDArray[np.float64],
+    wall_normals: NDArray[np.float64] | None = None,
+    wall_offsets: NDArray[np.float64] | None = None,
+    wall_radius: float = 0.0,
+) -> BarrierTerms:
+    """Circle and wall barriers of the point ``l`` ahead of the rear axle, in one vectorised pass.
+
+    The same barriers as :func:`rear_axle_cbf` (``lookahead = l``) or :func:`traditional_cbf`
+    (``lookahead = 0``) followed by :func:`wall_cbf`, computed through the chain rule on the
+    controlled point c = p + l(cos θ, sin θ): with ċ = J(θ)u, J = [[cos θ, −l sin θ], [sin θ, l cos θ]],
+    every barrier has L_g h = ∇_c h · J and ∂h/∂t = −∇_c h · ż (walls do not move). This is the
+    filter's per-step path; the per-family functions above are its reference.
+
+    Args:
+        state: Rear-axle pose (x [m], y [m], θ [rad]).
+        lookahead: l [m] (0 for the traditional centre-point CBF).
+        positions: Obstacle centres, shape (N, 2) [m].
+        velocities: Obstacle velocities, shape (N, 2) [m/s].
+        safe_radii: r_i, shape (N,) [m].
+        wall_normals: Outward unit wall normals, shape (W, 2), or ``None``.
+        wall_offsets: d_j [m], shape (W,), or ``None``.
+        wall_radius: Robot radius plus margin for the walls [m].
+
+    Returns:
+        Terms of the N obstacle barriers, then the W wall barriers.
+    """
+    th = state[2]
+    c, s = math.cos(th), math.sin(th)
+    centre = np.array([state[0] + lookahead * c, state[1] + lookahead * s])
+    n = positions.shape[0]
+    w = 0 if wall_normals is None else wall_normals.shape[0]
+    grad = np.empty((n + w, 2))
+    h = np.empty(n + w)
+    delta = np.subtract(centre, positions, out=grad[:n])
+    np.einsum("ij,ij->i", delta, delta, out=h[:n])
+    h[:n] -= safe_radii * safe_radii
+    dhdt = np.zeros(n + w)
+    np.einsum("ij,ij->i", delta, velocities, out=dhdt[:n])
+    dhdt[:n] *= -2.0
+    grad[:n] *= 2.0
+    if w:
+        np.negative(wall_normals, out=grad[n:])
+        h[n:] = wall_offsets - wall_normals @ centre - wall_radius
+    jac = np.array([[c, -lookahead * s], [s, lookahead * c]])
+    return BarrierTerms(h=h, Lfh=np.zeros(n + w), Lgh=grad @ jac, dhdt=dhdt)

@@ -15,8 +15,7 @@ from cbf_gym.certificates import (
     BarrierTerms,
     QuadraticCLF,
     hocbf_fixed_speed,
-    rear_axle_cbf,
-    traditional_cbf,
+    point_barriers,
     wall_cbf,
 )
 from cbf_gym.params import BARRIER_KINDS, Params
@@ -130,20 +129,19 @@ class CLFCBFQP:
     ) -> BarrierTerms:
         """Barrier terms of every obstacle (then every wall) for this controller's CBF kind."""
         r = self.params.robot
-        safe = np.asarray(radii, dtype=np.float64) + r.radius + self.margin
-        if self.barrier == "rear_axle":
-            terms = rear_axle_cbf(state, r.lookahead, positions, velocities, safe)
-        elif self.barrier == "traditional":
-            terms = traditional_cbf(state, positions, velocities, safe)
-        else:
+        safe = radii + (r.radius + self.margin)
+        if self.barrier == "hocbf":
             terms = hocbf_fixed_speed(state, self.params.controller.hocbf_speed,
                                       self.params.controller.alpha, positions, velocities, safe)
-        if walls is not None and len(walls):
-            lookahead = 0.0 if self.barrier != "rear_axle" else r.lookahead
-            terms = BarrierTerms.concatenate(
-                terms, wall_cbf(state, lookahead, walls.normals, walls.offsets, r.radius + self.margin)
-            )
-        return terms
+            if walls is not None and len(walls):
+                terms = BarrierTerms.concatenate(
+                    terms, wall_cbf(state, 0.0, walls.normals, walls.offsets, r.radius + self.margin))
+            return terms
+        lookahead = r.lookahead if self.barrier == "rear_axle" else 0.0
+        if walls is None:
+            return point_barriers(state, lookahead, positions, velocities, safe)
+        return point_barriers(state, lookahead, positions, velocities, safe, walls.normals, walls.offsets,
+                              r.radius + self.margin)
 
     def solve(
         self,

@@ -172,6 +172,7 @@ class QPAssembler:
             P=P, q=np.zeros(3), A=A, l=np.full(m, -INF), u=np.full(m, INF),
             layout=self.layout, n_barriers=0, barrier_values=np.zeros(0),
         )
+        self._prev_n = 0
 
     def assemble(
         self,
@@ -212,22 +213,27 @@ class QPAssembler:
             qp.A[0, 0], qp.A[0, 1], qp.A[0, 2] = LgV[0], LgV[1], -1.0
             qp.u[0] = -LfV - gamma * V
 
-        rows = lay.barrier_rows
-        a_block = qp.A[rows, 0:2]
-        l_block = qp.l[rows]
-        a_block[:] = 0.0
-        l_block[:] = -INF
+        first = lay.barrier_rows.start
+        # Clear only the rows the previous call used beyond this one's.
+        if self._prev_n > n:
+            qp.A[first + n:first + self._prev_n, 0:2] = 0.0
+            qp.l[first + n:first + self._prev_n] = -INF
+        self._prev_n = n
         if n:
-            a, b = barriers.constraint(alpha)
-            norm = np.hypot(a[:, 0], a[:, 1])
-            scale = np.where(norm > _TINY_GRADIENT, 1.0 / np.maximum(norm, _TINY_GRADIENT), 1.0)
-            a_hat = a * scale[:, None]
-            b_hat = b * scale
-            # Smallest value a_hat·u can take on the box: a row the whole box satisfies is redundant.
-            box_min = np.minimum(a_hat * u_lower, a_hat * u_upper).sum(axis=1)
-            keep = box_min < b_hat + _REDUNDANT_MARGIN
-            a_block[:n] = a_hat
-            l_block[:n] = np.where(keep, b_hat, -INF)
+            a = barriers.Lgh
+            b = barriers.Lfh + barriers.dhdt
+            b += alpha * barriers.h
+            scale = np.sqrt(np.einsum("ij,ij->i", a, a))
+            np.maximum(scale, _TINY_GRADIENT, out=scale)
+            np.divide(1.0, scale, out=scale)
+            a_hat = qp.A[first:first + n, 0:2]
+            np.multiply(a, scale[:, None], out=a_hat)
+            b *= -scale  # b̂ = −(L_f h + ∂h/∂t + α h)/‖L_g h‖
+            # Smallest value â·u takes on the box: a row the whole box satisfies is redundant.
+            mid = 0.5 * (u_lower + u_upper)
+            half = 0.5 * (u_upper - u_lower)
+            box_min = a_hat @ mid - np.abs(a_hat) @ half
+            qp.l[first:first + n] = np.where(box_min < b + _REDUNDANT_MARGIN, b, -INF)
         box = lay.box_rows
         qp.l[box] = u_lower
         qp.u[box] = u_upper

@@ -149,6 +149,7 @@ def _finish(
     )
 
 
+_ROW0 = np.zeros(1, dtype=np.intp)
 _DAQP_STATUS = {
     1: SolveStatus.SOLVED,  # optimal
     2: SolveStatus.SOLVED,  # soft optimal
@@ -175,6 +176,8 @@ class DAQPSolver:
         self.params = params or SolverParams(backend="daqp")
         self._primal_tol = min(1e-9, self.params.feasibility_tol)
         self._senses: dict[tuple[int, bool, bool], NDArray[np.intc]] = {}
+        self._lo = np.full(64, -np.inf)  # reused bound buffers; index 2 (δ) stays unbounded
+        self._hi = np.full(64, np.inf)
 
     def reset(self) -> None:
         """Nothing to forget: each solve starts from the empty active set."""
@@ -182,31 +185,46 @@ class DAQPSolver:
     def solve(self, problem: QPProblem) -> QPResult:
         """Solve ``problem`` exactly; see :class:`QPResult`."""
         t0 = time.perf_counter()
-        lay = problem.layout
-        box = lay.box_rows
-        rows = lay.barrier_rows
+        l, u = problem.l, problem.u
         n = problem.n_barriers
-        first = rows.start
-        use = np.flatnonzero(problem.l[first:first + n] > -np.inf) + first
-        if problem.u[0] < np.inf:
-            use = np.concatenate(([0], use))
-        A = problem.A[use]
-        m = use.shape[0]
-        lo = np.empty(3 + m)
-        hi = np.empty(3 + m)
-        lo[:2], hi[:2] = problem.l[box], problem.u[box]
-        lo[2], hi[2] = -1e30, 1e30
-        lo[3:] = problem.l[use]
-        hi[3:] = np.minimum(problem.u[use], 1e30)
-        np.maximum(lo, -1e30, out=lo)
-        sense = self._sense(3 + m, lo[:2] == hi[:2])
-        z, fval, flag, info = daqp.solve(problem.P, problem.q, A, hi, lo, sense, iter_limit=self.params.max_iter,
+        rows = np.flatnonzero(l[1:1 + n] > -np.inf)
+        rows += 1
+        if u[0] < np.inf:
+            rows = np.concatenate((_ROW0, rows))
+        G = problem.A.take(rows, axis=0)
+        m = rows.shape[0]
+        box = problem.layout.box_rows
+        size = 3 + m
+        if self._lo.shape[0] < size:
+            self._lo, self._hi = np.full(2 * size, -np.inf), np.full(2 * size, np.inf)
+        lo, hi = self._lo[:size], self._hi[:size]
+        lo[:2] = l[box]
+        hi[:2] = u[box]
+        lo[3:] = l.take(rows)
+        hi[3:] = u.take(rows)
+        sense = self._sense(size, lo[:2] == hi[:2])
+        z, fval, flag, info = daqp.solve(problem.P, problem.q, G, hi, lo, sense, iter_limit=self.params.max_iter,
                                          primal_tol=self._primal_tol)
-        elapsed = time.perf_counter() - t0
         status = _DAQP_STATUS.get(int(flag), SolveStatus.FAILED)
-        used = np.concatenate((use, np.arange(box.start, box.stop)))
-        return _finish(problem, np.asarray(z, dtype=np.float64), status, int(info["iterations"]), elapsed,
-                       self.params.feasibility_tol, objective=fval, used=used)
+        elapsed = time.perf_counter() - t0
+        h = problem.barrier_values
+        if status is not SolveStatus.SOLVED or not np.isfinite(z).all():
+            if status is SolveStatus.SOLVED:
+                status = SolveStatus.FAILED
+            return QPResult(_NAN2, float("nan"), status, (), h, int(info["iterations"]), elapsed)
+        Gz = G @ z
+        violation = max(0.0, float((lo[3:] - Gz).max(initial=0.0)), float((Gz - hi[3:]).max(initial=0.0)),
+                        float((lo[:2] - z[:2]).max()), float((z[:2] - hi[:2]).max()))
+        if violation > self.params.feasibility_tol:
+            return QPResult(_NAN2, float("nan"), SolveStatus.INACCURATE, (), h, int(info["iterations"]), elapsed,
+                            violation=violation)
+        is_active = Gz - lo[3:] <= _ACTIVE_TOL
+        if m and rows[0] == 0:
+            is_active[0] = False
+        active = tuple((rows[is_active] - 1).tolist())
+        u_opt = np.minimum(np.maximum(z[:2], lo[:2]), hi[:2])
+        return QPResult(u_opt, float(z[2]), status, active, h, int(info["iterations"]), elapsed,
+                        float(fval), violation)
 
     def _sense(self, size: int, fixed: NDArray[np.bool_]) -> NDArray[np.intc]:
         """Constraint types for daqp: 5 (equality) for a fixed input, else 0; cached per size."""

@@ -127,3 +127,25 @@ def test_barrier_terms_helpers():
     assert len(both) == 4
     _, b = t.constraint(1.5)
     np.testing.assert_allclose(b, -(1.5 * t.h))
+
+
+@settings(max_examples=100, deadline=None)
+@given(x=coord, y=coord, th=heading, n=st.integers(0, 4), walls=st.booleans(), seed=st.integers(0, 2**16))
+def test_point_barriers_equal_the_reference_functions(x, y, th, n, walls, seed):
+    from cbf_gym.certificates import point_barriers
+
+    rng = np.random.default_rng(seed)
+    s = np.array([x, y, th])
+    pos, vel, r = rng.uniform(-4, 4, (n, 2)), rng.uniform(-1, 1, (n, 2)), rng.uniform(0.3, 0.9, n)
+    normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    offsets = np.array([5.0, 5.0, 5.0, 5.0])
+    for lookahead, ref in ((0.15, rear_axle_cbf(s, 0.15, pos, vel, r)), (0.0, traditional_cbf(s, pos, vel, r))):
+        parts = [ref]
+        if walls:
+            parts.append(wall_cbf(s, lookahead, normals, offsets, 0.27))
+            got = point_barriers(s, lookahead, pos, vel, r, normals, offsets, 0.27)
+        else:
+            got = point_barriers(s, lookahead, pos, vel, r)
+        want = BarrierTerms.concatenate(*parts)
+        for field in ("h", "Lfh", "Lgh", "dhdt"):
+            np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-12, atol=1e-12)
