@@ -1,4 +1,4 @@
-"""Motion models of circular obstacles, pure numpy.
+"""Motion models of circular obstacles, pure numpy and vectorised.
 
 Each model moves one obstacle centre and reports its position [m] and velocity [m/s]; the velocity is
 what the time-varying CBF's ∂h/∂t uses. Models are deterministic given their construction; random
@@ -8,8 +8,23 @@ scenes draw their parameters from the environment's ``np_random`` (see :mod:`cbf
 * :class:`ConstantVelocity` — straight line forever.
 * :class:`Segment` — from a start to an end point at constant speed, then stops (the paper's dynamic
   scenario).
-* :class:`Waypoints` — along a polyline at constant speed, looping or ping-ponging.
+* :class:`Waypoints` — along a polyline at constant speed, looping, ping-ponging or stopping.
 * :class:`Bouncing` — constant speed, reflected by the walls of a rectangular arena.
+
+The arithmetic lives in batch kernels (:mod:`cbf_gym._motion_kernels`) that advance every obstacle
+of one kind at once on complex positions ``x + iy``. Between events (a bounce, a waypoint corner, an
+arrival) every obstacle moves in a straight line, so a step of the whole set is usually the single
+operation ``z += vz·dt``; only the kernels whose event falls inside a step do their exact update. A
+single model steps through a batch of one, and :class:`ObstacleSet` groups a scene's obstacles by
+kind, so both paths run the same code (they agree to rounding, ~1e-15 m). A user-defined
+:class:`MotionModel` subclass that implements ``_reset`` and ``step`` on ``self._p``/``self._v``
+still works (stepped one by one).
+
+Example:
+    >>> obstacles = ObstacleSet([Obstacle(0.4, ConstantVelocity((0.0, 0.0), (1.0, 0.0)))])
+    >>> obstacles.step(0.5)
+    >>> obstacles.positions.tolist()
+    [[0.5, 0.0]]
 """
 
 from __future__ import annotations
@@ -17,11 +32,23 @@ from __future__ import annotations
 import copy
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from cbf_gym._motion_kernels import (
+    EVENT_GUARD,
+    Batch,
+    BouncingBatch,
+    ConstantVelocityBatch,
+    GenericBatch,
+    StaticBatch,
+    WaypointsBatch,
+    path_tables,
+)
+from cbf_gym.obstacle_set import ObstacleSet
 from cbf_gym.params import as_vector
 
 __all__ = [
@@ -36,13 +63,35 @@ __all__ = [
 ]
 
 
+
+def _check_speed(value: float, name: str, positive: bool) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a number, got {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value) or value < 0 or (positive and value == 0):
+        raise ValueError(f"{name} must be finite and {'>' if positive else '>='} 0, got {value!r}")
+    return value
+
+
 class MotionModel(ABC):
-    """Motion of one obstacle centre."""
+    """Motion of one obstacle centre.
+
+    Subclasses either name a vectorised batch kernel (the built-in models) or implement ``_reset``
+    and ``step`` on the float arrays ``self._p`` [m] and ``self._v`` [m/s] (user-defined models).
+
+    Args:
+        position: Initial centre (x, y) [m].
+    """
 
     def __init__(self, position: ArrayLike) -> None:
         self._initial = as_vector(position, 2, "position")
         self._p = self._initial.copy()
         self._v = np.zeros(2)
+
+    @property
+    def initial_position(self) -> NDArray[np.float64]:
+        """Centre (x, y) at t = 0 [m] (a copy)."""
+        return self._initial.copy()
 
     @property
     def position(self) -> NDArray[np.float64]:
@@ -53,6 +102,11 @@ class MotionModel(ABC):
     def velocity(self) -> NDArray[np.float64]:
         """Current velocity (vx, vy) [m/s] (a copy)."""
         return self._v.copy()
+
+    @property
+    def max_speed(self) -> float:
+        """An upper bound on the speed at any time [m/s] (``inf`` when unknown)."""
+        return math.inf
 
     def reset(self) -> None:
         """Return to the initial state."""
@@ -66,26 +120,89 @@ class MotionModel(ABC):
     def step(self, dt: float) -> None:
         """Advance by ``dt`` [s]."""
 
+    def make_batch(self, models: Sequence[MotionModel], index: slice | NDArray[np.intp]) -> Batch:
+        """The kernel that advances ``models`` (all of this model's kind) at ``index`` of a set.
+
+        The kernel must not modify ``models``; this generic one steps private copies of them.
+        """
+        return GenericBatch([m.copy() for m in models], index)
+
+    def batch_key(self) -> object:
+        """Models with equal keys share one batch kernel in an :class:`ObstacleSet`."""
+        return ("generic", id(self))
+
     def copy(self) -> MotionModel:
         """An independent deep copy."""
         return copy.deepcopy(self)
 
 
-class Static(MotionModel):
+class _Batched(MotionModel):
+    """A built-in model: a batch of one of its own kernel holds its state (built on first use)."""
+
+    _solo: Batch | None = None
+
+    def _solo_batch(self) -> Batch:
+        if self._solo is None:
+            self._z = np.zeros(1, dtype=np.complex128)
+            self._vz = np.zeros(1, dtype=np.complex128)
+            self._clock = 0.0  # [s]
+            self._solo = self.make_batch([self], slice(0, 1))
+            self._solo.reset(self._z, self._vz)
+            self._sync()
+        return self._solo
+
+    def _sync(self) -> None:
+        self._p = np.array([self._z[0].real, self._z[0].imag])
+        self._v = np.array([self._vz[0].real, self._vz[0].imag])
+
+    @property
+    def position(self) -> NDArray[np.float64]:
+        """Current centre (x, y) [m] (a copy)."""
+        self._solo_batch()
+        return self._p.copy()
+
+    @property
+    def velocity(self) -> NDArray[np.float64]:
+        """Current velocity (vx, vy) [m/s] (a copy)."""
+        self._solo_batch()
+        return self._v.copy()
+
+    def _reset(self) -> None:
+        self._solo = None  # rebuilt, at t = 0, on the next use
+
+    def step(self, dt: float) -> None:
+        """Advance by ``dt`` [s]."""
+        solo = self._solo_batch()
+        self._clock += dt
+        if self._clock < solo.t_next - EVENT_GUARD:
+            solo.linear(self._z, self._vz, dt)
+        else:
+            solo.event(self._z, self._vz, self._clock, dt)
+        self._sync()
+
+    def batch_key(self) -> object:
+        """Every model of one class (and mode) shares a kernel."""
+        return type(self).__name__
+
+
+class Static(_Batched):
     """An obstacle that never moves.
 
     Args:
         position: Centre (x, y) [m].
     """
 
-    def _reset(self) -> None:
-        self._v = np.zeros(2)
+    @property
+    def max_speed(self) -> float:
+        """0 [m/s]."""
+        return 0.0
 
-    def step(self, dt: float) -> None:
-        """Nothing moves."""
+    def make_batch(self, models: Sequence[MotionModel], index: slice | NDArray[np.intp]) -> Batch:
+        """A kernel that does nothing."""
+        return StaticBatch(_initial_complex(models), index)
 
 
-class ConstantVelocity(MotionModel):
+class ConstantVelocity(_Batched):
     """Straight-line motion at a constant velocity.
 
     Args:
@@ -96,17 +213,19 @@ class ConstantVelocity(MotionModel):
     def __init__(self, position: ArrayLike, velocity: ArrayLike) -> None:
         super().__init__(position)
         self._v0 = as_vector(velocity, 2, "velocity")
-        self._v = self._v0.copy()
 
-    def _reset(self) -> None:
-        self._v = self._v0.copy()
+    @property
+    def max_speed(self) -> float:
+        """|velocity| [m/s]."""
+        return float(np.hypot(*self._v0))
 
-    def step(self, dt: float) -> None:
-        """Move by velocity·dt."""
-        self._p = self._p + self._v * dt
+    def make_batch(self, models: Sequence[MotionModel], index: slice | NDArray[np.intp]) -> Batch:
+        """Kernel ``z += v·dt``."""
+        v0 = np.array([complex(m._v0[0], m._v0[1]) for m in models])  # type: ignore[attr-defined]
+        return ConstantVelocityBatch(_initial_complex(models), v0, index)
 
 
-class Waypoints(MotionModel):
+class Waypoints(_Batched):
     """Motion along a polyline at constant speed.
 
     Args:
@@ -115,69 +234,72 @@ class Waypoints(MotionModel):
         loop: After the last point, go straight back to the first (``True``) or retrace the path
             backwards (``False``, ping-pong).
         stop_at_end: Stop at the last point instead (overrides ``loop``).
+        offset: Distance already travelled along the (looped or ping-ponged) path at t = 0 [m], so
+            an obstacle can start part-way along it; 0 starts at the first point.
     """
 
     def __init__(
-        self, waypoints: ArrayLike, speed: float, loop: bool = False, stop_at_end: bool = False
+        self,
+        waypoints: ArrayLike,
+        speed: float,
+        loop: bool = False,
+        stop_at_end: bool = False,
+        offset: float = 0.0,
     ) -> None:
         pts = np.asarray(waypoints, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < 2:
             raise ValueError(f"waypoints must have shape (K>=2, 2), got {pts.shape}")
         if not np.all(np.isfinite(pts)):
             raise ValueError("waypoints must be finite")
-        if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
-            raise ValueError(f"speed must be finite and > 0, got {speed!r}")
-        super().__init__(pts[0])
-        if loop and not stop_at_end:
+        self.speed = _check_speed(speed, "speed", positive=True)
+        self.offset = _check_speed(offset, "offset", positive=False)
+        self.loop = bool(loop)
+        self.stop_at_end = bool(stop_at_end)
+        self.mode = "stop" if self.stop_at_end else ("loop" if self.loop else "pingpong")
+        if self.mode == "loop":
             pts = np.vstack([pts, pts[:1]])
-        seg = np.diff(pts, axis=0)
-        lengths = np.hypot(seg[:, 0], seg[:, 1])
+        lengths = np.hypot(*np.diff(pts, axis=0).T)
         if np.any(lengths <= 0):
             raise ValueError("consecutive waypoints must differ")
         self._pts = pts
         self._cum = np.concatenate(([0.0], np.cumsum(lengths)))
-        self.speed = float(speed)
-        self.loop = bool(loop)
-        self.stop_at_end = bool(stop_at_end)
-        self._s = 0.0  # [m] arc length travelled
-        self._v = self._velocity_at(0.0)
+        super().__init__(pts[0])
+        self._z0: NDArray[np.float64] | None = None  # position at t = 0 (after the offset), lazily
 
-    def _reset(self) -> None:
-        self._s = 0.0
-        self._v = self._velocity_at(0.0)
+    @property
+    def initial_position(self) -> NDArray[np.float64]:
+        """Centre (x, y) at t = 0, ``offset`` along the path [m] (a copy)."""
+        if self._z0 is None:
+            z, vz = np.zeros(1, dtype=np.complex128), np.zeros(1, dtype=np.complex128)
+            self.make_batch([self], slice(0, 1)).reset(z, vz)
+            self._z0 = np.array([z[0].real, z[0].imag])
+        return self._z0.copy()
 
-    def _path_coordinate(self, s: float) -> tuple[float, float]:
-        """Map travelled distance s to (distance along the polyline, direction sign)."""
-        total = float(self._cum[-1])
-        if self.stop_at_end:
-            return min(s, total), 1.0
-        if self.loop:
-            return s % total, 1.0
-        period = s % (2.0 * total)
-        return (period, 1.0) if period <= total else (2.0 * total - period, -1.0)
+    @property
+    def max_speed(self) -> float:
+        """``speed`` [m/s]."""
+        return self.speed
 
-    def _point_at(self, s: float) -> NDArray[np.float64]:
-        d, _ = self._path_coordinate(s)
-        k = int(np.clip(np.searchsorted(self._cum, d, side="right") - 1, 0, len(self._cum) - 2))
-        frac = (d - self._cum[k]) / (self._cum[k + 1] - self._cum[k])
-        return self._pts[k] + frac * (self._pts[k + 1] - self._pts[k])
+    @property
+    def points(self) -> NDArray[np.float64]:
+        """The path's points (K, 2) [m], a loop's closing point included (a copy)."""
+        return self._pts.copy()
 
-    def _velocity_at(self, s: float) -> NDArray[np.float64]:
-        total = float(self._cum[-1])
-        if self.stop_at_end and s >= total:
-            return np.zeros(2)
-        d, sign = self._path_coordinate(s)
-        # Direction of the segment being traversed (just ahead in the direction of travel).
-        probe = d + 1e-9 * sign
-        k = int(np.clip(np.searchsorted(self._cum, probe, side="right") - 1, 0, len(self._cum) - 2))
-        seg = self._pts[k + 1] - self._pts[k]
-        return sign * self.speed * seg / np.hypot(seg[0], seg[1])
+    @property
+    def path_length(self) -> float:
+        """Length of one pass along the path [m] (including the closing leg of a loop)."""
+        return float(self._cum[-1])
 
-    def step(self, dt: float) -> None:
-        """Advance ``speed·dt`` along the path."""
-        self._s += self.speed * dt
-        self._p = self._point_at(self._s)
-        self._v = self._velocity_at(self._s)
+    def make_batch(self, models: Sequence[MotionModel], index: slice | NDArray[np.intp]) -> Batch:
+        """The kernel of this model's mode (stop, loop or ping-pong)."""
+        tables = path_tables([m._pts for m in models], [m._cum for m in models],  # type: ignore[attr-defined]
+                             [m.speed for m in models])  # type: ignore[attr-defined]
+        offsets = np.array([m.offset for m in models])  # type: ignore[attr-defined]
+        return WaypointsBatch(tables, offsets, self.mode, index)
+
+    def batch_key(self) -> object:
+        """Waypoint models share a kernel per mode."""
+        return ("Waypoints", self.mode)
 
 
 class Segment(Waypoints):
@@ -194,7 +316,7 @@ class Segment(Waypoints):
                          stop_at_end=True)
 
 
-class Bouncing(MotionModel):
+class Bouncing(_Batched):
     """Constant speed, reflected specularly by the walls of a rectangular arena.
 
     Args:
@@ -208,6 +330,7 @@ class Bouncing(MotionModel):
         self, position: ArrayLike, velocity: ArrayLike, bounds: ArrayLike, radius: float
     ) -> None:
         super().__init__(position)
+        radius = _check_speed(radius, "radius", positive=True)
         b = as_vector(bounds, 4, "bounds")
         lo = np.array([b[0], b[2]]) + radius
         hi = np.array([b[1], b[3]]) - radius
@@ -217,22 +340,22 @@ class Bouncing(MotionModel):
             raise ValueError(f"position {self._initial.tolist()} outside the arena for radius {radius}")
         self._lo, self._hi = lo, hi
         self._v0 = as_vector(velocity, 2, "velocity")
-        self._v = self._v0.copy()
 
-    def _reset(self) -> None:
-        self._v = self._v0.copy()
+    @property
+    def max_speed(self) -> float:
+        """|velocity| [m/s] (reflections keep the speed)."""
+        return float(np.hypot(*self._v0))
 
-    def step(self, dt: float) -> None:
-        """Move and fold the motion back into the arena (any number of bounces)."""
-        span = self._hi - self._lo
-        raw = self._p - self._lo + self._v * dt
-        period = np.mod(raw, 2.0 * span)
-        reflected = period > span
-        self._p = self._lo + np.where(reflected, 2.0 * span - period, period)
-        # Direction after the step: flipped once per reflection.
-        flips = np.floor(raw / span).astype(int)
-        direction = np.where(flips % 2 == 0, 1.0, -1.0)
-        self._v = self._v * direction
+    def make_batch(self, models: Sequence[MotionModel], index: slice | NDArray[np.intp]) -> Batch:
+        """Kernel that moves and folds the motion back into each arena."""
+        v0 = np.array([complex(m._v0[0], m._v0[1]) for m in models])  # type: ignore[attr-defined]
+        lo = np.array([m._lo for m in models])  # type: ignore[attr-defined]
+        hi = np.array([m._hi for m in models])  # type: ignore[attr-defined]
+        return BouncingBatch(_initial_complex(models), v0, lo, hi, index)
+
+
+def _initial_complex(models: Sequence[MotionModel]) -> NDArray[np.complex128]:
+    return np.array([complex(m._initial[0], m._initial[1]) for m in models], dtype=np.complex128)
 
 
 @dataclass
@@ -248,42 +371,6 @@ class Obstacle:
     motion: MotionModel
 
     def __post_init__(self) -> None:
-        if isinstance(self.radius, bool) or not isinstance(self.radius, (int, float, np.floating)):
-            raise TypeError(f"radius must be a number, got {type(self.radius).__name__}")
-        if not math.isfinite(self.radius) or self.radius <= 0:
-            raise ValueError(f"radius must be finite and > 0, got {self.radius!r}")
-        self.radius = float(self.radius)
-
-
-class ObstacleSet:
-    """All obstacles of a scene, with array views for the barrier computations.
-
-    Args:
-        obstacles: The obstacles (copied, so a scene can be reused).
-    """
-
-    def __init__(self, obstacles: list[Obstacle] | tuple[Obstacle, ...]) -> None:
-        self.obstacles = [Obstacle(o.radius, o.motion.copy()) for o in obstacles]
-        self.radii = np.array([o.radius for o in self.obstacles], dtype=np.float64).reshape(-1)
-        self.radii.setflags(write=False)
-        self._refresh()
-
-    def __len__(self) -> int:
-        return len(self.obstacles)
-
-    def _refresh(self) -> None:
-        n = len(self.obstacles)
-        self.positions = np.array([o.motion._p for o in self.obstacles]).reshape(n, 2)
-        self.velocities = np.array([o.motion._v for o in self.obstacles]).reshape(n, 2)
-
-    def reset(self) -> None:
-        """Every obstacle back to its initial state."""
-        for o in self.obstacles:
-            o.motion.reset()
-        self._refresh()
-
-    def step(self, dt: float) -> None:
-        """Advance every obstacle by ``dt`` [s]."""
-        for o in self.obstacles:
-            o.motion.step(dt)
-        self._refresh()
+        self.radius = _check_speed(self.radius, "radius", positive=True)
+        if not isinstance(self.motion, MotionModel):
+            raise TypeError(f"motion must be a MotionModel, got {type(self.motion).__name__}")

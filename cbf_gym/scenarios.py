@@ -1,4 +1,4 @@
-"""Scenes: the paper's two scenarios and plain-data scene descriptions.
+"""Scenes: the paper's two scenarios, seeded random scenes and plain-data scene descriptions.
 
 A :class:`Scenario` is plain data (start, goal, obstacles, optional arena); the environment and the
 closed-loop simulator both build their world from it.
@@ -10,39 +10,37 @@ Paper scenarios (Section IV; obstacle sizes are not given in the paper, we chose
   straight path is blocked and the robot must steer around them.
 * ``dynamic`` — start (0, 0, 0), goal (5, 4.2, 0), two discs of radius 0.4 m moving from (3.5, 1.5)
   to (0.3, 1.5) and from (5.0, 3.0) to (0.3, 3.0) at 0.5 m/s, stopping at their end points.
+
+Random scenes (:func:`random_scene`) are drawn from a :class:`SceneConfig`, with every draw taken
+from the generator passed in (the environment's ``np_random``); :data:`LEVELS` names three
+difficulties. Custom scenes come from plain data (YAML, JSON) through :func:`scene_from_dict`, which
+validates strictly (see :mod:`cbf_gym.scene_data`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
-from numpy.typing import NDArray
 
+from cbf_gym._scenario import Scenario
 from cbf_gym.obstacles import Obstacle, Segment, Static
+from cbf_gym.scene_data import scene_from_dict, validate_scene
+from cbf_gym.scene_random import LEVELS, MOTIONS, SceneConfig, random_scene, scene_config
 
-__all__ = ["PAPER_OBSTACLE_RADIUS", "Scenario", "paper_dynamic", "paper_static"]
+__all__ = [
+    "LEVELS",
+    "MOTIONS",
+    "PAPER_OBSTACLE_RADIUS",
+    "Scenario",
+    "SceneConfig",
+    "paper_dynamic",
+    "paper_static",
+    "random_scene",
+    "scene_config",
+    "scene_from_dict",
+    "validate_scene",
+]
 
 PAPER_OBSTACLE_RADIUS = 0.4  # [m] our choice; the paper does not state it
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A scene: where the robot starts, where it must go and what is in the way.
-
-    Attributes:
-        name: Short identifier.
-        start: Initial rear-axle pose (x [m], y [m], θ [rad]).
-        goal: Goal pose of the rear axle (x [m], y [m], θ [rad]).
-        obstacles: Circular obstacles with their motion models (templates; users copy them).
-        arena: Optional walls (x_min, x_max, y_min, y_max) [m]; ``None`` for an open scene.
-    """
-
-    name: str
-    start: NDArray[np.float64]
-    goal: NDArray[np.float64]
-    obstacles: tuple[Obstacle, ...] = field(default_factory=tuple)
-    arena: tuple[float, float, float, float] | None = None
 
 
 def _straight_path_point(fraction: float, lateral: float) -> tuple[float, float]:

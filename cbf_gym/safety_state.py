@@ -1,0 +1,143 @@
+"""The read-only snapshot of the world that safety filters and controllers read.
+
+:class:`SafetyState` is what :meth:`cbf_gym.envs.UnicycleNavEnv.safety_state` returns: plain numpy
+data, no gym import, every array read-only. The safety filter, the CLF controller and anyone's own
+controller use only this, never the environment's private fields.
+
+Example:
+    >>> import numpy as np
+    >>> s = SafetyState(time=0.0, robot=np.zeros(3), goal=np.array([5.0, 4.0, 0.0]),
+    ...                 robot_radius=0.25, lookahead=0.15,
+    ...                 obstacle_positions=np.array([[2.0, 2.0]]), obstacle_velocities=np.zeros((1, 2)),
+    ...                 obstacle_radii=np.array([0.4]), previous_action=np.zeros(2), walls=None,
+    ...                 v_max=2.0, omega_max=1.5, dt=0.1)
+    >>> s.n_obstacles, s.robot_centre.tolist()
+    (1, [0.15, 0.0])
+    >>> s.robot.flags.writeable
+    False
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cbf_gym.controllers import Walls
+
+__all__ = ["SafetyState", "frozen_array"]
+
+
+def frozen_array(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    """``value`` as a read-only float64 array of ``shape`` (−1: any length) or raise naming ``name``.
+
+    An array that already is read-only float64 and owns its data is used as it is (no copy);
+    anything else is copied, so later changes to the caller's array never show through.
+    """
+    arr = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=np.float64)
+    if arr.dtype != np.float64 or arr.flags.writeable or not arr.flags.owndata:
+        arr = np.array(arr, dtype=np.float64)
+    if arr.ndim != len(shape) or any(s not in (-1, a) for s, a in zip(shape, arr.shape, strict=True)):
+        raise ValueError(f"SafetyState.{name} must have shape {shape}, got {arr.shape}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _frozen_walls(walls: Walls | None) -> Walls | None:
+    if walls is None:
+        return None
+    normals = frozen_array(walls.normals, (-1, 2), "walls.normals")
+    offsets = frozen_array(walls.offsets, (normals.shape[0],), "walls.offsets")
+    if normals is walls.normals and offsets is walls.offsets:
+        return walls
+    return Walls(normals, offsets)
+
+
+@dataclass(frozen=True, eq=False)
+class SafetyState:
+    """Everything a safety filter needs at one instant, read-only.
+
+    Construction validates shapes and values and copies any array the caller could still write to.
+    Equality is identity (compare the arrays yourself).
+
+    Attributes:
+        time: Time since the episode started [s].
+        robot: Rear-axle pose (x [m], y [m], θ [rad]), θ wrapped to [-π, π), shape (3,).
+        goal: Goal pose of the rear axle (x [m], y [m], θ [rad]), shape (3,).
+        robot_radius: Radius of the robot disc [m].
+        lookahead: Distance l from the rear axle to the disc centre [m].
+        obstacle_positions: Obstacle centres, shape (N, 2) [m].
+        obstacle_velocities: Obstacle velocities, shape (N, 2) [m/s].
+        obstacle_radii: Obstacle radii, shape (N,) [m].
+        previous_action: The physical (v [m/s], ω [rad/s]) executed in the last step (zero after a
+            reset), shape (2,).
+        walls: Half-plane walls ``n_j·c ≤ d_j`` on the robot centre c, or ``None`` in an open scene.
+        v_max: Linear speed bound [m/s].
+        omega_max: Turn-rate bound [rad/s].
+        dt: Control period [s].
+    """
+
+    time: float
+    robot: NDArray[np.float64]
+    goal: NDArray[np.float64]
+    robot_radius: float
+    lookahead: float
+    obstacle_positions: NDArray[np.float64]
+    obstacle_velocities: NDArray[np.float64]
+    obstacle_radii: NDArray[np.float64]
+    previous_action: NDArray[np.float64]
+    walls: Walls | None
+    v_max: float
+    omega_max: float
+    dt: float
+
+    def __post_init__(self) -> None:
+        put = object.__setattr__
+        put(self, "robot", frozen_array(self.robot, (3,), "robot"))
+        put(self, "goal", frozen_array(self.goal, (3,), "goal"))
+        positions = frozen_array(self.obstacle_positions, (-1, 2), "obstacle_positions")
+        n = positions.shape[0]
+        put(self, "obstacle_positions", positions)
+        put(self, "obstacle_velocities", frozen_array(self.obstacle_velocities, (n, 2), "obstacle_velocities"))
+        put(self, "obstacle_radii", frozen_array(self.obstacle_radii, (n,), "obstacle_radii"))
+        put(self, "previous_action", frozen_array(self.previous_action, (2,), "previous_action"))
+        put(self, "walls", _frozen_walls(self.walls))
+        for name in ("time", "robot_radius", "lookahead", "v_max", "omega_max", "dt"):
+            value = float(getattr(self, name))
+            if not math.isfinite(value) or value < 0 or (value == 0 and name != "time"):
+                raise ValueError(f"SafetyState.{name} must be finite and {'>=' if name == 'time' else '>'} 0, "
+                                 f"got {value!r}")
+            put(self, name, value)
+
+    @classmethod
+    def unchecked(cls, **fields: Any) -> SafetyState:
+        """Build without validation or copies, for producers that guarantee the invariants.
+
+        The environment uses this on its hot path: every array must already be a read-only float64
+        array of the documented shape that nobody writes to, every scalar a Python float.
+        """
+        state = object.__new__(cls)
+        put = object.__setattr__
+        for name, value in fields.items():
+            put(state, name, value)
+        return state
+
+    @property
+    def n_obstacles(self) -> int:
+        """Number of obstacles N."""
+        return int(self.obstacle_radii.shape[0])
+
+    @property
+    def robot_centre(self) -> NDArray[np.float64]:
+        """Centre of the robot disc, ``lookahead`` ahead of the rear axle [m], shape (2,)."""
+        th = self.robot[2]
+        return np.array([self.robot[0] + self.lookahead * math.cos(th),
+                         self.robot[1] + self.lookahead * math.sin(th)])
+
+    @property
+    def u_max(self) -> NDArray[np.float64]:
+        """Upper input bound (v_max [m/s], ω_max [rad/s])."""
+        return np.array([self.v_max, self.omega_max])
