@@ -75,14 +75,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _write_video(path: Path) -> None:
-    """GIF of the dynamic scenario through the environment's renderer (when it is available)."""
-    try:
-        from cbf_gym.media import record_paper_dynamic
-    except ImportError:  # rendering extras not installed
-        print("(video skipped: install cbf-gym[render])")
-        return
-    record_paper_dynamic(path)
-    print(f"video written to {path}")
+    """GIF of the paper's controller in the dynamic scenario, through the environment's renderer."""
+    from cbf_gym.media import record_paper_dynamic
+
+    frames = record_paper_dynamic(path)
+    print(f"video ({frames} frames) written to {path}")
 
 
 if __name__ == "__main__":
