@@ -1,0 +1,263 @@
+"""Evaluate a policy with or without the safety filter and report safety and intervention figures.
+
+Usage::
+
+    python -m agents.evaluate --env cbf_gym/UnicycleNav-v0 --policy clf|random|zero|PATH.zip \
+        --episodes 100 --filter on|off --seed 0 [--json out.json] [--csv out.csv]
+
+Prints a table and writes the same figures as JSON (one object with the keys of :data:`METRICS` plus
+``config``) and/or CSV (one row per episode). Episode ``i`` is reset with seed ``seed + i``, so two
+policies evaluated with the same seed face the same scenes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import zipfile
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.factory import make_env, validate_env_id
+from agents.policies import CLFPolicy, RandomPolicy, ZeroPolicy
+from cbf_gym.wrappers import SafetyFilter
+
+__all__ = ["METRICS", "EpisodeRecord", "evaluate", "load_policy", "main", "summarise"]
+
+METRICS = (
+    "success_rate",
+    "collision_rate",
+    "cost_per_episode",
+    "intervention_rate",
+    "mean_correction",
+    "infeasible_steps",
+    "mean_time_to_goal",
+    "min_clearance",
+    "solve_time_median_us",
+    "solve_time_p99_us",
+)
+ALGOS = ("ppo", "sac", "td3")
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """Figures of one evaluation episode.
+
+    Attributes:
+        seed: Reset seed.
+        steps: Steps taken.
+        ret: Undiscounted return.
+        success: Reached the goal.
+        collision: Any step with a collision.
+        cost: Sum of ``info["cost"]``.
+        interventions: Steps the filter changed the action (0 without filter).
+        infeasible: Steps whose QP failed (0 without filter).
+        correction_sum: Sum of the filter's corrections.
+        min_clearance: Smallest ``info["min_clearance"]`` [m].
+        time_to_goal: Time of arrival [s] (NaN if not reached).
+        collided_after_infeasible: A collision happened and some QP before it failed.
+    """
+
+    seed: int
+    steps: int
+    ret: float
+    success: bool
+    collision: bool
+    cost: float
+    interventions: int
+    infeasible: int
+    correction_sum: float
+    min_clearance: float
+    time_to_goal: float
+    collided_after_infeasible: bool
+
+
+def _find_filter(env: gym.Env[Any, Any]) -> SafetyFilter | None:
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, SafetyFilter):
+            return env
+        env = env.env
+    return None
+
+
+def evaluate(
+    env: gym.Env[Any, Any],
+    policy: Any,
+    episodes: int,
+    seed: int = 0,
+    deterministic: bool = True,
+    progress: bool = True,
+) -> list[EpisodeRecord]:
+    """Roll ``policy`` out for ``episodes`` episodes (episode ``i`` reset with seed ``seed + i``).
+
+    Args:
+        env: A single env (wrapped or not).
+        policy: Anything with SB3's ``predict(obs, state, episode_start, deterministic)``.
+        episodes: Number of episodes, >= 1.
+        seed: Seed of the first episode.
+        deterministic: Passed to ``predict``.
+        progress: Show a tqdm progress bar.
+
+    Returns:
+        One :class:`EpisodeRecord` per episode.
+    """
+    from tqdm.auto import tqdm
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    dt = float(env.unwrapped.params.sim.dt) if hasattr(env.unwrapped, "params") else float("nan")
+    records = []
+    for i in tqdm(range(episodes), desc="evaluate", disable=not progress, unit="ep"):
+        obs, _ = env.reset(seed=seed + i)
+        done = False
+        steps, ret, cost, inter, infeas, corr = 0, 0.0, 0.0, 0, 0, 0.0
+        collision = success = after_infeasible = False
+        min_clear = math.inf
+        while not done:
+            action, _ = policy.predict(obs, deterministic=deterministic)
+            obs, reward, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            steps += 1
+            ret += float(reward)
+            cost += float(info.get("cost", 0.0))
+            inter += int(info.get("filter_intervened", False))
+            infeas += int(not info.get("filter_feasible", True))
+            corr += float(info.get("filter_correction", 0.0))
+            min_clear = min(min_clear, float(info.get("min_clearance", math.inf)))
+            if info.get("collision", False):
+                after_infeasible = after_infeasible or (not collision and infeas > 0)
+                collision = True
+            success = success or bool(info.get("is_success", False))
+        records.append(EpisodeRecord(
+            seed=seed + i, steps=steps, ret=ret, success=success, collision=collision, cost=cost,
+            interventions=inter, infeasible=infeas, correction_sum=corr, min_clearance=min_clear,
+            time_to_goal=steps * dt if success else float("nan"), collided_after_infeasible=after_infeasible,
+        ))
+    return records
+
+
+def _number(x: float) -> float | None:
+    return None if not math.isfinite(x) else float(x)
+
+
+def summarise(records: Sequence[EpisodeRecord], solve_stats: dict[str, float] | None = None) -> dict[str, Any]:
+    """Aggregate episode records into the :data:`METRICS` (``None`` where undefined, e.g. no success)."""
+    n = len(records)
+    steps = sum(r.steps for r in records)
+    ttg = [r.time_to_goal for r in records if r.success]
+    stats = solve_stats or {}
+    return {
+        "episodes": n,
+        "success_rate": sum(r.success for r in records) / n,
+        "collision_rate": sum(r.collision for r in records) / n,
+        "cost_per_episode": sum(r.cost for r in records) / n,
+        "intervention_rate": sum(r.interventions for r in records) / max(steps, 1),
+        "mean_correction": sum(r.correction_sum for r in records) / max(steps, 1),
+        "infeasible_steps": sum(r.infeasible for r in records),
+        "mean_time_to_goal": _number(float(np.mean(ttg))) if ttg else None,
+        "min_clearance": _number(min(r.min_clearance for r in records)),
+        "solve_time_median_us": _number(stats.get("median_us", float("nan"))),
+        "solve_time_p99_us": _number(stats.get("p99_us", float("nan"))),
+        "collisions_after_infeasible": sum(r.collided_after_infeasible for r in records),
+        "mean_return": sum(r.ret for r in records) / n,
+    }
+
+
+def _algo_of(path: Path) -> str:
+    """The SB3 algorithm that saved ``path`` (read from the zip's ``data`` entry)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            data = json.loads(zf.read("data"))
+    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+        raise ValueError(f"--policy {path}: not a Stable-Baselines3 model zip ({exc})") from exc
+    module = str(data.get("policy_class", {}).get("__module__", ""))
+    for algo in ALGOS:
+        if f".{algo}." in module or module.endswith(f".{algo}"):
+            return algo
+    if "common.policies" in module:  # PPO/A2C share ActorCriticPolicy
+        return "ppo"
+    raise ValueError(f"--policy {path}: cannot tell the algorithm from policy module {module!r}")
+
+
+def load_policy(spec: str, env: gym.Env[Any, Any], seed: int = 0) -> Any:
+    """``clf``, ``random``, ``zero`` or the path of a saved SB3 model."""
+    if spec == "clf":
+        return CLFPolicy(env)
+    if spec == "random":
+        return RandomPolicy(env.action_space, seed=seed)
+    if spec == "zero":
+        return ZeroPolicy(env.action_space)
+    path = Path(spec)
+    if not path.is_file():
+        raise ValueError(f"--policy must be clf, random, zero or a model .zip; {spec!r} is none of these")
+    import stable_baselines3 as sb3
+
+    algo = _algo_of(path)
+    return getattr(sb3, algo.upper()).load(path, device="cpu")
+
+
+def format_table(summary: dict[str, Any]) -> str:
+    """A two-column text table of the metrics."""
+    lines = [f"{'metric':<26} value", "-" * 40]
+    for key in ("episodes", *METRICS, "collisions_after_infeasible", "mean_return"):
+        v = summary[key]
+        lines.append(f"{key:<26} {'n/a' if v is None else (f'{v:.4g}' if isinstance(v, float) else v)}")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point; returns the exit status."""
+    parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.splitlines()[0])
+    parser.add_argument("--env", required=True, help="registered env id, e.g. cbf_gym/UnicycleNav-v0")
+    parser.add_argument("--policy", required=True, help="clf | random | zero | PATH.zip (SB3 model)")
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--filter", choices=("on", "off"), default="on")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--backend", choices=("daqp", "osqp"), default=None, help="filter QP back end")
+    parser.add_argument("--on-infeasible", choices=("fallback", "brake", "raise"), default="fallback")
+    parser.add_argument("--json", type=Path, default=None, help="write the summary as JSON")
+    parser.add_argument("--csv", type=Path, default=None, help="write per-episode rows as CSV")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        if args.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+        validate_env_id(args.env)
+        filter_kwargs = {"backend": args.backend, "on_infeasible": args.on_infeasible}
+        env = make_env(args.env, filtered=args.filter == "on", filter_kwargs=filter_kwargs)
+        policy = load_policy(args.policy, env, seed=args.seed)
+    except ValueError as exc:
+        parser.exit(2, f"error: {exc}\n")
+    records = evaluate(env, policy, args.episodes, seed=args.seed, progress=not args.no_progress)
+    filt = _find_filter(env)
+    summary = summarise(records, filt.solve_stats.as_dict() if filt else None)
+    summary["config"] = {
+        "env": args.env, "policy": args.policy, "episodes": args.episodes, "filter": args.filter,
+        "seed": args.seed, "backend": filt.params.solver.backend if filt else None,
+        "on_infeasible": args.on_infeasible if filt else None,
+        "margin_m": filt.margin if filt else None,
+    }
+    print(format_table(summary))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    if args.csv:
+        args.csv.parent.mkdir(parents=True, exist_ok=True)
+        with args.csv.open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(asdict(records[0])))
+            writer.writeheader()
+            writer.writerows(asdict(r) for r in records)
+    env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

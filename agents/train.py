@@ -1,0 +1,218 @@
+"""Train a Stable-Baselines3 agent with or without the safety filter.
+
+Usage::
+
+    python -m agents.train --algo ppo|sac|td3 --env cbf_gym/UnicycleNav-v0 --filter on|off \
+        --timesteps 100000 --seed 0 --out runs/ppo_filter_s0 [--intervention-penalty 0.1] \
+        [--n-envs 1] [--subproc] [--set learning_rate=1e-4 --set n_steps=512]
+
+Writes into ``--out``: ``config.yaml`` (everything resolved), ``model.zip`` (final), ``best_model.zip``
+(best on the fixed evaluation seeds), ``checkpoints/``, ``monitor/`` (SB3 Monitor CSVs with the
+filter's episode keys), ``progress.csv`` and TensorBoard events (SB3 logger), ``episodes.csv`` (one
+row per training episode: return, success, cost, collisions, intervention rate, ...), ``eval.csv`` and
+``summary.json`` (training-wide collision and intervention totals plus the final evaluation).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from agents.factory import MONITOR_KEYS, env_factory, make_env, validate_env_id
+
+__all__ = ["ALGOS", "build_model", "load_hyperparameters", "main", "train"]
+
+ALGOS = ("ppo", "sac", "td3")
+CONFIG_DIR = Path(__file__).parent / "configs"
+
+
+def load_hyperparameters(algo: str, overrides: Sequence[str] = ()) -> dict[str, Any]:
+    """The algorithm's YAML hyperparameters with ``key=value`` overrides (values parsed as YAML).
+
+    Args:
+        algo: ``ppo``, ``sac`` or ``td3``.
+        overrides: ``key=value`` strings, e.g. ``learning_rate=1e-4``.
+
+    Returns:
+        The hyperparameter dict.
+    """
+    if algo not in ALGOS:
+        raise ValueError(f"--algo must be one of {ALGOS}, got {algo!r}")
+    hp: dict[str, Any] = yaml.safe_load((CONFIG_DIR / f"{algo}.yaml").read_text())
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set expects key=value, got {item!r}")
+        parsed = yaml.safe_load(value)
+        if isinstance(parsed, str):  # YAML 1.1 reads "1e-4" as a string
+            try:
+                parsed = float(parsed)
+            except ValueError:
+                pass
+        hp[key.strip()] = parsed
+    return hp
+
+
+def _plain(value: Any) -> Any:
+    """``value`` if YAML can write it, else its ``repr`` (e.g. a ``Params`` object)."""
+    if isinstance(value, (bool, int, float, str, type(None))):
+        return value
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return repr(value)
+
+
+def build_model(algo: str, env: Any, hp: dict[str, Any], seed: int) -> Any:
+    """Instantiate the SB3 model for ``algo`` with hyperparameters ``hp``."""
+    import numpy as np
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    hp = dict(hp)
+    policy = hp.pop("policy", "MlpPolicy")
+    noise_std = hp.pop("action_noise_std", None)
+    if noise_std is not None and algo in ("td3", "sac"):
+        n = env.action_space.shape[0]
+        hp["action_noise"] = NormalActionNoise(np.zeros(n), float(noise_std) * np.ones(n))
+    cls = getattr(sb3, algo.upper())
+    return cls(policy, env, seed=seed, verbose=0, device="cpu", tensorboard_log=None, **hp)
+
+
+def train(
+    algo: str,
+    env_id: str,
+    filtered: bool,
+    timesteps: int,
+    seed: int,
+    out: Path,
+    intervention_penalty: float = 0.0,
+    n_envs: int = 1,
+    subproc: bool = False,
+    overrides: Sequence[str] = (),
+    eval_freq: int = 10_000,
+    eval_episodes: int = 20,
+    eval_seed: int = 10_000,
+    checkpoint_freq: int = 50_000,
+    threads: int = 1,
+    progress: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Train one agent; see the module docstring for what lands in ``out``.
+
+    Returns:
+        The run summary (also written to ``out/summary.json``).
+    """
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from agents.callbacks import SafetyMetricsCallback, SeededEvalCallback
+    from agents.evaluate import evaluate, summarise
+
+    if timesteps <= 0:
+        raise ValueError(f"--timesteps must be > 0, got {timesteps}")
+    if n_envs < 1:
+        raise ValueError(f"--n-envs must be >= 1, got {n_envs}")
+    if intervention_penalty < 0:
+        raise ValueError(f"--intervention-penalty must be >= 0, got {intervention_penalty}")
+    validate_env_id(env_id)
+    hp = load_hyperparameters(algo, overrides)
+    torch.set_num_threads(threads)
+    set_random_seed(seed)
+    out.mkdir(parents=True, exist_ok=True)
+    filter_kwargs = {"intervention_penalty": intervention_penalty} if filtered else None
+    config: dict[str, Any] = dict(
+        algo=algo, env=env_id, filter=filtered, timesteps=timesteps, seed=seed,
+        intervention_penalty=intervention_penalty, n_envs=n_envs, subproc=subproc, threads=threads,
+        eval_freq=eval_freq, eval_episodes=eval_episodes, eval_seed=eval_seed,
+        env_kwargs={k: _plain(v) for k, v in (env_kwargs or {}).items()},
+        hyperparameters=hp, monitor_keys=list(MONITOR_KEYS),
+    )
+    (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+
+    factory = env_factory(env_id, filtered=filtered, filter_kwargs=filter_kwargs, env_kwargs=env_kwargs)
+    venv = make_vec_env(
+        factory, n_envs=n_envs, seed=seed, monitor_dir=str(out / "monitor"),
+        monitor_kwargs={"info_keywords": MONITOR_KEYS},
+        vec_env_cls=SubprocVecEnv if subproc else DummyVecEnv,
+    )
+    model = build_model(algo, venv, hp, seed)
+    model.set_logger(configure(str(out), ["stdout", "csv", "tensorboard"]))
+    eval_env = make_env(env_id, filtered=filtered, filter_kwargs=filter_kwargs, env_kwargs=env_kwargs)
+    safety = SafetyMetricsCallback(out / "episodes.csv")
+    evaluator = SeededEvalCallback(eval_env, eval_seed, eval_episodes, max(eval_freq // n_envs, 1),
+                                   out / "best_model.zip")
+    checkpoints = CheckpointCallback(max(checkpoint_freq // n_envs, 1), str(out / "checkpoints"), name_prefix=algo)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=timesteps, callback=CallbackList([safety, evaluator, checkpoints]),
+                progress_bar=progress)
+    wall = time.perf_counter() - t0
+    model.save(out / "model.zip")
+    final = summarise(evaluate(eval_env, model, eval_episodes, seed=eval_seed, progress=False))
+    if evaluator.history:
+        with (out / "eval.csv").open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(evaluator.history[0]))
+            writer.writeheader()
+            writer.writerows(evaluator.history)
+    summary = {"config": config, "wall_time_s": wall, "steps_per_s": timesteps / wall,
+               **safety.totals(), "final_eval": final}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    venv.close()
+    eval_env.close()
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point; returns the exit status."""
+    parser = argparse.ArgumentParser(prog="python -m agents.train", description=__doc__.splitlines()[0])
+    parser.add_argument("--algo", required=True, help="ppo | sac | td3")
+    parser.add_argument("--env", required=True, help="registered env id, e.g. cbf_gym/UnicycleNav-v0")
+    parser.add_argument("--filter", choices=("on", "off"), required=True)
+    parser.add_argument("--timesteps", type=int, required=True)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--intervention-penalty", type=float, default=0.0)
+    parser.add_argument("--n-envs", type=int, default=1)
+    parser.add_argument("--subproc", action="store_true", help="SubprocVecEnv instead of DummyVecEnv")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="hyperparameter override")
+    parser.add_argument("--eval-freq", type=int, default=10_000)
+    parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--eval-seed", type=int, default=10_000)
+    parser.add_argument("--checkpoint-freq", type=int, default=50_000)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 suits a 2-core machine)")
+    parser.add_argument("--level", type=int, default=None, help="UnicycleNav difficulty level")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    if args.algo not in ALGOS:
+        parser.exit(2, f"error: --algo must be one of {ALGOS}, got {args.algo!r}\n")
+    try:
+        env_kwargs = {"level": args.level} if args.level is not None else None
+        summary = train(
+            args.algo, args.env, args.filter == "on", args.timesteps, args.seed, args.out,
+            intervention_penalty=args.intervention_penalty, n_envs=args.n_envs, subproc=args.subproc,
+            overrides=args.set, eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+            eval_seed=args.eval_seed, checkpoint_freq=args.checkpoint_freq, threads=args.threads,
+            progress=not args.no_progress, env_kwargs=env_kwargs,
+        )
+    except ValueError as exc:
+        parser.exit(2, f"error: {exc}\n")
+    fe = summary["final_eval"]
+    print(f"done in {summary['wall_time_s']:.0f} s: training collisions {summary['train_collisions']:.0f}, "
+          f"final success {fe['success_rate']:.0%}, collisions {fe['collision_rate']:.0%}, "
+          f"intervention rate {fe['intervention_rate']:.1%}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

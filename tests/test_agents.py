@@ -1,0 +1,142 @@
+"""agents: policies, the env factory order, short SB3 training runs, evaluation and CLI errors."""
+
+import json
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents.evaluate import main as evaluate_main
+from agents.factory import MONITOR_KEYS, EpisodeCost, make_env
+from agents.policies import CLFPolicy, RandomPolicy, ZeroPolicy
+from agents.train import load_hyperparameters, train
+from cbf_gym import SafetyFilter
+
+
+def test_policies_have_the_sb3_predict_signature():
+    env = make_env("cbf_gym/PaperStatic-v0", filtered=True)
+    obs, _ = env.reset(seed=0)
+    for policy in (CLFPolicy(env), RandomPolicy(env.action_space, seed=0), ZeroPolicy(env.action_space)):
+        action, state = policy.predict(obs, state=None, episode_start=None, deterministic=True)
+        assert state is None and action.shape == (2,) and env.action_space.contains(action.astype(np.float32))
+    with pytest.raises(TypeError, match="safety_state"):
+        CLFPolicy(gym.make("Pendulum-v1"))
+
+
+def test_clf_policy_uses_the_executed_previous_action():
+    env = make_env("cbf_gym/PaperStatic-v0", filtered=True)
+    env.reset(seed=0)
+    policy = CLFPolicy(env)
+    for _ in range(30):
+        action, _ = policy.predict(None)
+        env.step(action)
+    s = env.unwrapped.safety_state()
+    # The QP the policy just solved tracked the executed action (the filter may have changed it).
+    policy.predict(None)
+    np.testing.assert_allclose(policy.controller.last_problem.q[:2],
+                               -2 * policy.params.controller.Q @ s.previous_action)
+
+
+def test_factory_order_monitor_sees_the_filters_episode_keys():
+    from stable_baselines3.common.monitor import Monitor
+
+    env = make_env("cbf_gym/PaperStatic-v0", filtered=True, monitor=True, env_kwargs={"max_episode_steps": 20})
+    assert isinstance(env, Monitor)
+    assert isinstance(env.env, EpisodeCost) and isinstance(env.env.env, SafetyFilter)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, info = env.step(np.array([1.0, 0.0], dtype=np.float32))
+        done = term or trunc
+    for key in MONITOR_KEYS:
+        assert key in info, key
+    assert "episode" in info
+
+
+def test_unfiltered_env_reports_zero_filter_totals():
+    env = make_env("cbf_gym/PaperStatic-v0", filtered=False, env_kwargs={"max_episode_steps": 5})
+    env.reset(seed=0)
+    for _ in range(5):
+        *_, info = env.step(np.zeros(2, dtype=np.float32))
+    assert info["filter_episode_interventions"] == 0.0 and "episode_cost" in info
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_short_training_run_logs_safety_metrics_and_saves(tmp_path, algo):
+    overrides = ["learning_starts=100", "batch_size=64"] if algo != "ppo" else ["n_steps=256", "batch_size=64"]
+    out = tmp_path / algo
+    summary = train(algo, "cbf_gym/UnicycleNav-v0", filtered=True, timesteps=1024 if algo == "ppo" else 600,
+                    seed=0, out=out, overrides=overrides, eval_freq=500, eval_episodes=2, progress=False,
+                    env_kwargs={"max_episode_steps": 100})
+    for name in ("model.zip", "config.yaml", "summary.json", "episodes.csv", "progress.csv"):
+        assert (out / name).is_file(), name
+    assert list((out / "monitor").glob("*.monitor.csv"))
+    assert list(out.glob("events.out.tfevents.*"))  # TensorBoard
+    progress = (out / "progress.csv").read_text().splitlines()[0]
+    assert "safety/intervention_rate_total" in progress and "safety/collisions_total" in progress
+    monitor_header = next((out / "monitor").glob("*.monitor.csv")).read_text().splitlines()[1]
+    assert "filter_episode_intervention_rate" in monitor_header and "episode_cost" in monitor_header
+    assert summary["train_steps"] >= 600 and 0.0 <= summary["train_intervention_rate"] <= 1.0
+    # evaluate reads the saved model
+    result = tmp_path / f"{algo}.json"
+    assert evaluate_main(["--env", "cbf_gym/UnicycleNav-v0", "--policy", str(out / "model.zip"), "--episodes", "2",
+                          "--json", str(result), "--no-progress"]) == 0
+    data = json.loads(result.read_text())
+    assert data["config"]["policy"].endswith("model.zip")
+
+
+def test_training_is_reproducible_from_its_seed(tmp_path):
+    runs = []
+    for name in ("a", "b"):
+        train("ppo", "cbf_gym/UnicycleNav-v0", filtered=True, timesteps=512, seed=3, out=tmp_path / name,
+              overrides=["n_steps=256", "batch_size=64"], eval_freq=10**9, eval_episodes=1, progress=False,
+              env_kwargs={"max_episode_steps": 60})
+        runs.append((tmp_path / name / "episodes.csv").read_text())
+    assert runs[0] == runs[1]
+
+
+def test_evaluate_cli_json_and_csv(tmp_path, capsys):
+    j, c = tmp_path / "r.json", tmp_path / "r.csv"
+    assert evaluate_main(["--env", "cbf_gym/PaperStatic-v0", "--policy", "clf", "--episodes", "1", "--filter", "on",
+                          "--json", str(j), "--csv", str(c), "--no-progress"]) == 0
+    data = json.loads(j.read_text())
+    for key in ("success_rate", "collision_rate", "cost_per_episode", "intervention_rate", "mean_correction",
+                "infeasible_steps", "mean_time_to_goal", "min_clearance", "solve_time_median_us",
+                "solve_time_p99_us", "config"):
+        assert key in data
+    assert data["success_rate"] == 1.0 and data["collision_rate"] == 0.0
+    assert c.read_text().splitlines()[0].startswith("seed,")
+    assert "success_rate" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["-m", "agents.train", "--algo", "dqn", "--env", "cbf_gym/UnicycleNav-v0", "--filter", "on",
+          "--timesteps", "10", "--out", "X"], "--algo"),
+        (["-m", "agents.train", "--algo", "ppo", "--env", "cbf_gym/Nope-v0", "--filter", "on",
+          "--timesteps", "10", "--out", "X"], "unknown env id"),
+        (["-m", "agents.train", "--algo", "ppo", "--env", "cbf_gym/UnicycleNav-v0", "--filter", "on",
+          "--timesteps", "-5", "--out", "X"], "--timesteps"),
+        (["-m", "agents.evaluate", "--env", "cbf_gym/UnicycleNav-v0", "--policy", "nonsense", "--episodes", "1"],
+         "--policy"),
+        (["-m", "agents.evaluate", "--env", "cbf_gym/UnicycleNav-v0", "--policy", "clf", "--episodes", "0"],
+         "--episodes"),
+    ],
+)
+def test_cli_bad_arguments_fail_clearly(tmp_path, args, message):
+    proc = subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert proc.returncode != 0
+    assert message in proc.stderr
+
+
+def test_hyperparameter_overrides():
+    hp = load_hyperparameters("ppo", ["learning_rate=1e-4", "n_steps=128"])
+    assert hp["learning_rate"] == 1e-4 and hp["n_steps"] == 128
+    with pytest.raises(ValueError, match="key=value"):
+        load_hyperparameters("ppo", ["oops"])
+    with pytest.raises(ValueError, match="--algo"):
+        load_hyperparameters("a2c")
