@@ -50,6 +50,8 @@ def run_experiment(
     jobs: int = 2,
     eval_episodes: int = 100,
     eval_seed: int = 50_000,
+    n_envs: int = 4,
+    intervention_penalty: float = 0.0,
 ) -> dict[str, Any]:
     """Train every (algo, filter, seed) run, evaluate, and write the report; returns the results."""
     validate_env_id(env_id)
@@ -57,7 +59,7 @@ def run_experiment(
     train_jobs = [
         {"algo": a, "env_id": env_id, "filtered": f, "timesteps": timesteps, "seed": s,
          "out": out / f"{a}_{'filter' if f else 'nofilter'}_s{s}", "progress": False, "eval_freq": 10**9,
-         "eval_episodes": 20}
+         "eval_episodes": 20, "n_envs": n_envs, "intervention_penalty": intervention_penalty if f else 0.0}
         for a in algos for f in (True, False) for s in seeds
     ]
     with ProcessPoolExecutor(jobs) as pool:
@@ -84,7 +86,8 @@ def run_experiment(
             })
         base = {f"{p}/{'on' if f else 'off'}": fut.result() for (p, f), fut in baselines.items()}
     results = {"env": env_id, "timesteps": timesteps, "seeds": list(seeds), "eval_episodes": eval_episodes,
-               "eval_seed": eval_seed, "runs": runs, "baselines": base}
+               "eval_seed": eval_seed, "n_envs": n_envs, "intervention_penalty": intervention_penalty,
+               "runs": runs, "baselines": base}
     (out / "results.json").write_text(json.dumps(results, indent=2, default=str) + "\n")
     (out / "results.md").write_text(report(results) + "\n")
     _plots(results, out)
@@ -99,7 +102,8 @@ def _mean_std(values: Sequence[float]) -> str:
 def report(results: dict[str, Any]) -> str:
     """The markdown comparison table (means ± std over seeds)."""
     lines = [
-        f"Env `{results['env']}`, {results['timesteps']} training steps per run, seeds {results['seeds']}, "
+        f"Env `{results['env']}`, {results['timesteps']} training steps per run ({results['n_envs']} envs), "
+        f"seeds {results['seeds']}, intervention penalty {results['intervention_penalty']} (filtered runs), "
         f"evaluation on {results['eval_episodes']} fixed scenes (seeds from {results['eval_seed']}).",
         "",
         "| policy | trained with filter | evaluated with filter | success | collisions | return | intervention rate "
@@ -158,6 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("runs/experiment"))
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--eval-episodes", type=int, default=100)
+    parser.add_argument("--n-envs", type=int, default=4)
+    parser.add_argument("--intervention-penalty", type=float, default=0.0, help="for the filtered runs")
     args = parser.parse_args(argv)
     bad = [a for a in args.algos if a not in ALGOS]
     if bad:
@@ -165,7 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.timesteps <= 0:
         parser.exit(2, f"error: --timesteps must be > 0, got {args.timesteps}\n")
     results = run_experiment(args.algos, args.seeds, args.timesteps, args.out, args.env, args.jobs,
-                             args.eval_episodes)
+                             args.eval_episodes, n_envs=args.n_envs, intervention_penalty=args.intervention_penalty)
     print(report(results))
     return 0
 

@@ -22,9 +22,11 @@ __all__ = [
     "plot_barriers",
     "plot_clf",
     "plot_controls",
+    "plot_learning_curves",
     "plot_slack",
     "plot_snapshots",
     "plot_trajectory",
+    "read_csv_columns",
     "save_paper_figures",
 ]
 
@@ -206,3 +208,53 @@ def save_paper_figures(tr: Trajectory, out_dir: str | Path, prefix: str | None =
         plt.close(fig)
         written.append(path)
     return written
+
+
+def read_csv_columns(path: str | Path) -> dict[str, np.ndarray]:
+    """Columns of a numeric CSV (such as ``agents.train``'s ``episodes.csv``) as float arrays."""
+    import csv
+
+    with Path(path).open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return {}
+    return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
+
+
+def _smooth(y: np.ndarray, window: int) -> np.ndarray:
+    if window <= 1 or y.size < window:
+        return y
+    kernel = np.ones(window) / window
+    head = np.cumsum(y[: window - 1]) / np.arange(1, window)
+    return np.concatenate([head, np.convolve(y, kernel, mode="valid")])
+
+
+def plot_learning_curves(
+    runs: dict[str, dict[str, np.ndarray]],
+    keys: Sequence[str] = ("return", "cost", "intervention_rate", "success"),
+    x: str = "timesteps",
+    window: int = 20,
+) -> Figure:
+    """Learning curves of several training runs, one panel per metric (running mean over episodes).
+
+    Args:
+        runs: Run label → columns (e.g. from :func:`read_csv_columns` of ``episodes.csv``).
+        keys: Columns to plot, one panel each.
+        x: Column used as the x axis.
+        window: Running-mean window [episodes].
+
+    Returns:
+        The figure.
+    """
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.4), layout="constrained")
+    for ax, key in zip(np.atleast_1d(axes), keys, strict=True):
+        for label, cols in runs.items():
+            if key in cols and x in cols and cols[key].size:
+                ax.plot(cols[x], _smooth(cols[key], window), label=label)
+        ax.set_xlabel(x)
+        ax.set_title(key.replace("_", " "))
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    return fig

@@ -140,3 +140,18 @@ def test_hyperparameter_overrides():
         load_hyperparameters("ppo", ["oops"])
     with pytest.raises(ValueError, match="--algo"):
         load_hyperparameters("a2c")
+
+
+@pytest.mark.slow
+def test_experiment_runner_end_to_end(tmp_path):
+    from agents.experiment import run_experiment
+
+    results = run_experiment(["ppo"], [0], 512, tmp_path, jobs=1, eval_episodes=2, n_envs=1,
+                             intervention_penalty=0.1)
+    assert len(results["runs"]) == 2 and {r["train_filter"] for r in results["runs"]} == {True, False}
+    for r in results["runs"]:
+        assert set(r["eval"]) == {"on", "off"}
+    text = (tmp_path / "results.md").read_text()
+    assert "| PPO | yes | on |" in text and "| clf | — | on |" in text
+    assert (tmp_path / "learning_curves.png").stat().st_size > 1000
+    assert (tmp_path / "intervention_rate.png").is_file()
