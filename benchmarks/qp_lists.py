@@ -39,7 +39,7 @@ def replay_steps(scenario: Scenario, params: Params) -> tuple[list[Step], NDArra
     against the logged ones.
     """
     traj = simulate(scenario, params=params)
-    obstacles = ObstacleSet(scenario.obstacles)
+    obstacles = ObstacleSet(scenario.obstacles, dt=params.sim.dt)
     steps: list[Step] = []
     for k in range(traj.u.shape[0]):
         if not np.allclose(obstacles.positions, traj.obstacle_positions[k], atol=1e-12):

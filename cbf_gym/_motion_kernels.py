@@ -1,20 +1,34 @@
-"""Vectorised kernels behind :mod:`cbf_gym.obstacles` (private).
+"""Kernels behind :mod:`cbf_gym.obstacles` (private): obstacle motion sampled at the control rate.
 
-A kernel advances every obstacle of one motion kind at once. Positions and velocities are complex
-numbers ``x + iy`` in two arrays owned by the caller (an :class:`~cbf_gym.obstacles.ObstacleSet`, or
-a single model's arrays of length one); each kernel reads and writes its obstacles at ``index`` (a
-slice when they are contiguous, else an index array). All constants are precomputed at
-construction. Between events (bounces, corners) obstacles move on straight lines, which the caller
-advances with one ``z += vz·dt`` for the whole set; a kernel does its exact (heavier) update only at
-its events.
+**Sampled motion.** Every obstacle holds one velocity over each step of length dt and changes it
+only at step boundaries: during a step starting at t0 it moves exactly
+``z(t0 + τ) = z(t0) + ż(t0)·τ``, τ ∈ [0, dt], where ż(t0) is the velocity reported at the step's
+start. A model's *events* (a bouncing disc touching a wall, a waypoint corner, a ping-pong reversal,
+the end of a stopping path) therefore never fall inside a step: at each step start, when the path
+distance d to the next event is at most ``speed·dt`` (plus :data:`AT_EVENT`), that step's velocity
+is shortened, same direction, to speed ``d/dt``, so that the obstacle lands *exactly* on the event
+point at the step's end; there the event is applied (the velocity component normal to the wall
+reflected, the next segment's direction taken, or the obstacle stopped) and the next step uses the
+new velocity. At most one event per obstacle and step; an obstacle never leaves its path or box.
+
+**Layout.** A :class:`~cbf_gym.obstacle_set.SampledMotion` owns the complex arrays of positions ``z = x + iy`` [m] and
+velocities ``vz`` [m/s] of a set (or of a single model) and advances *all* obstacles with the one
+vectorised operation ``z += vz·dt`` per step. Batches (one per motion kind) are called only at the
+step ends that concern them, announced by their :attr:`Batch.t_due`: the end of the step before an
+event (to shorten the coming step's velocity) and the end of the event step (to land on the event
+point, apply the event and plan the next step). They then update only their obstacles that are due,
+in scalar arithmetic: that is typically one obstacle, for which a vectorised numpy update would cost
+several times more than the whole scalar one (the env step is a hot path). Static and
+constant-velocity batches have no events and are never called after the reset.
 """
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -24,54 +38,68 @@ if TYPE_CHECKING:
     from cbf_gym.obstacles import MotionModel
 
 __all__ = [
+    "AT_EVENT",
     "EVENT_GUARD",
     "Batch",
     "BouncingBatch",
     "ConstantVelocityBatch",
+    "EventBatch",
     "GenericBatch",
-    "PathTables",
     "StaticBatch",
     "WaypointsBatch",
-    "path_tables",
 ]
 
 Index = slice | NDArray[np.intp]
 Complex = NDArray[np.complex128]
 
-_PROBE = 1e-9  # [m] look-ahead along the path that picks the segment a velocity belongs to
-EVENT_GUARD = 1e-9  # [s] a step ending this close before an event already takes the exact update
+EVENT_GUARD = 1e-9  # [s] a batch is called this much before its due time (absorbs the clock's rounding)
+AT_EVENT = 1e-9  # [m] an obstacle this close to its next event point takes it at the coming step's end
+
+
+def _where(index: Index) -> list[int]:
+    if isinstance(index, slice):
+        return list(range(index.start or 0, index.stop))
+    return [int(i) for i in index]
 
 
 class Batch(ABC):
-    """Obstacles of one motion kind, stepped together.
-
-    Between *events* (a bounce, a waypoint corner, an arrival) every obstacle moves in a straight
-    line at constant velocity, so the caller advances them with ``z += vz·dt`` alone; only a step
-    that reaches :attr:`t_next` calls :meth:`event`, which recomputes the state exactly.
+    """Obstacles of one motion kind, stepped together by a :class:`SampledMotion`.
 
     Args:
-        index: Where the obstacles sit in the caller's arrays.
+        index: Where the obstacles sit in the engine's arrays (a slice or an index array).
 
     Attributes:
-        t_next: Time of the next event [s] (``inf`` when none, ``-inf`` to be called every step).
+        index: As given.
+        where: The same positions as a list of ints.
+        t_due: Clock [s] from which the engine must call :meth:`update` at a step end (``inf``:
+            never, ``-inf``: every step).
+        passive: ``True`` for kinds without events (never planned or updated after the reset).
     """
+
+    passive = False
 
     def __init__(self, index: Index) -> None:
         self.index = index
-        self.t_next = math.inf
+        self.where = _where(index)
+        self.t_due = math.inf
 
     @abstractmethod
     def reset(self, z: Complex, vz: Complex) -> None:
-        """Write the state at t = 0 (positions [m], velocities [m/s]) and set :attr:`t_next`."""
+        """Write the state at t = 0: positions [m] and nominal velocities [m/s] (not yet planned)."""
 
-    def linear(self, z: Complex, vz: Complex, dt: float) -> None:
-        """Advance by ``dt`` [s] on straight lines (no event inside the step)."""
-        i = self.index
-        z[i] = z[i] + vz[i] * dt
+    def plan(self, z: Complex, vz: Complex, clock: float, dt: float) -> None:
+        """Write the velocities every obstacle holds over the step of ``dt`` [s] starting at ``clock`` [s].
 
-    def event(self, z: Complex, vz: Complex, clock: float, dt: float) -> None:
-        """Bring the obstacles exactly to time ``clock`` [s], the end of a step of ``dt`` [s]."""
-        self.linear(z, vz, dt)
+        This default, for kinds without events, keeps the velocities and is never due.
+        """
+        self.t_due = math.inf
+
+    def update(self, z: Complex, vz: Complex, clock: float, dt: float) -> None:
+        """At the end (``clock`` [s]) of a step of ``dt`` [s]: apply due events, plan the next step.
+
+        This default only plans.
+        """
+        self.plan(z, vz, clock, dt)
 
 
 class StaticBatch(Batch):
@@ -79,8 +107,10 @@ class StaticBatch(Batch):
 
     Args:
         z0: Positions (G,) [m].
-        index: Their place in the caller's arrays.
+        index: Their place in the engine's arrays.
     """
+
+    passive = True
 
     def __init__(self, z0: Complex, index: Index) -> None:
         super().__init__(index)
@@ -91,9 +121,6 @@ class StaticBatch(Batch):
         z[self.index] = self.z0
         vz[self.index] = 0.0
 
-    def linear(self, z: Complex, vz: Complex, dt: float) -> None:
-        """Nothing moves."""
-
 
 class ConstantVelocityBatch(Batch):
     """Straight lines forever (no events).
@@ -101,8 +128,10 @@ class ConstantVelocityBatch(Batch):
     Args:
         z0: Initial positions (G,) [m].
         v0: Velocities (G,) [m/s].
-        index: Their place in the caller's arrays.
+        index: Their place in the engine's arrays.
     """
+
+    passive = True
 
     def __init__(self, z0: Complex, v0: Complex, index: Index) -> None:
         super().__init__(index)
@@ -114,196 +143,248 @@ class ConstantVelocityBatch(Batch):
         vz[self.index] = self.v0
 
 
-class BouncingBatch(Batch):
-    """Constant speed inside per-obstacle boxes, folded back specularly (any number of bounces).
+class EventBatch(Batch):
+    """Obstacles with events, planned one by one (scalar arithmetic on the few that are due).
+
+    A subclass implements :meth:`_plan_one`, which calls :meth:`_hold` with the distance to the
+    obstacle's next event, and :meth:`_apply_event`, the event itself (called once the obstacle
+    stands on the event point).
 
     Args:
-        z0: Initial positions (G,) [m].
+        index: Their place in the engine's arrays.
+    """
+
+    def __init__(self, index: Index) -> None:
+        super().__init__(index)
+        g = len(self.where)
+        self.due = [math.inf] * g  # [s] per obstacle: clock from which it needs an update
+        self.pending = [False] * g  # its coming step ends on its event point
+        self.target = [0j] * g  # [m] that event point
+
+    def plan(self, z: Complex, vz: Complex, clock: float, dt: float) -> None:
+        """Plan every obstacle's coming step from its state now (idempotent)."""
+        for j in range(len(self.where)):
+            self._plan_one(j, z, vz, clock, dt)
+        self.t_due = min(self.due, default=math.inf)
+
+    def update(self, z: Complex, vz: Complex, clock: float, dt: float) -> None:
+        """For each due obstacle: land on its event point and apply the event if pending; then plan."""
+        due, pending = self.due, self.pending
+        for j in range(len(due)):
+            if due[j] <= clock:
+                if pending[j]:
+                    z[self.where[j]] = self.target[j]  # exact, free of the z += vz·dt rounding
+                    pending[j] = False
+                    self._apply_event(j)
+                self._plan_one(j, z, vz, clock, dt)
+        self.t_due = min(due)
+
+    def _hold(self, j: int, p: complex, vz: Complex, clock: float, dt: float, distance: float, speed: float,
+              target: complex, velocity: complex) -> None:
+        """Set obstacle ``j``'s velocity for the coming step and its due time.
+
+        Args:
+            j: Obstacle (row of this batch).
+            p: Its position now [m].
+            vz: The engine's velocities (written) [m/s].
+            clock: Now [s].
+            dt: The coming step [s].
+            distance: Path distance to the next event [m] (``inf``: none).
+            speed: Nominal speed [m/s].
+            target: The event point [m].
+            velocity: The nominal velocity [m/s].
+        """
+        if distance <= speed * dt + AT_EVENT:  # the event falls in this step: land on it at the end
+            self.pending[j] = True
+            self.target[j] = target
+            vz[self.where[j]] = (target - p) / dt
+            self.due[j] = clock + dt - EVENT_GUARD
+        else:
+            self.pending[j] = False
+            vz[self.where[j]] = velocity
+            self.due[j] = (clock + (distance - AT_EVENT) / speed - dt - EVENT_GUARD if distance < math.inf
+                           else math.inf)
+
+    @abstractmethod
+    def _plan_one(self, j: int, z: Complex, vz: Complex, clock: float, dt: float) -> None: ...
+
+    @abstractmethod
+    def _apply_event(self, j: int) -> None: ...
+
+
+class BouncingBatch(EventBatch):
+    """Constant speed inside per-obstacle boxes, reflected specularly by the walls.
+
+    The event is the disc touching a wall (its centre reaching the box shrunk by the radius); at a
+    corner both components reflect at once.
+
+    Args:
+        z0: Initial positions (G,) [m] (clamped into the boxes).
         v0: Initial velocities (G,) [m/s].
         lo: Lowest allowed centre (x, y) per obstacle, (G, 2) [m] (the arena shrunk by the radius).
         hi: Highest allowed centre, (G, 2) [m].
-        index: Their place in the caller's arrays.
+        index: Their place in the engine's arrays.
     """
 
     def __init__(self, z0: Complex, v0: Complex, lo: NDArray[np.float64], hi: NDArray[np.float64],
                  index: Index) -> None:
         super().__init__(index)
-        self.z0, self.v0 = z0, v0
-        self.lo = np.ascontiguousarray(lo, dtype=np.float64)
-        self.hi = np.ascontiguousarray(hi, dtype=np.float64)
-        self.span = self.hi - self.lo
-        self.two_span = 2.0 * self.span
+        lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+        x0 = np.clip(z0.real, lo[:, 0], hi[:, 0])
+        y0 = np.clip(z0.imag, lo[:, 1], hi[:, 1])
+        self.z0 = (x0 + 1j * y0).astype(np.complex128)
+        self.v0 = [complex(v) for v in v0]
+        self.box = [(float(a[0]), float(b[0]), float(a[1]), float(b[1])) for a, b in zip(lo, hi, strict=True)]
+        self.speed = [abs(v) for v in self.v0]
+        self.v = list(self.v0)  # [m/s] nominal velocities (the direction after the last reflection)
 
     def reset(self, z: Complex, vz: Complex) -> None:
         """Initial positions and velocities."""
         z[self.index] = self.z0
         vz[self.index] = self.v0
-        self._schedule(z, vz, 0.0)
+        self.v = list(self.v0)
 
-    def _schedule(self, z: Complex, vz: Complex, clock: float) -> None:
-        p = z[self.index].view(np.float64).reshape(-1, 2)
-        v = vz[self.index].view(np.float64).reshape(-1, 2)
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            to_wall = np.where(v > 0, (self.hi - p) / v, np.where(v < 0, (self.lo - p) / v, np.inf))
-        self.t_next = clock + float(to_wall.min()) if to_wall.size else math.inf
+    def _plan_one(self, j: int, z: Complex, vz: Complex, clock: float, dt: float) -> None:
+        w = self.where[j]
+        p = complex(z[w])
+        x, y = p.real, p.imag
+        vx, vy = self.v[j].real, self.v[j].imag
+        x_lo, x_hi, y_lo, y_hi = self.box[j]
+        # On a wall and moving out of the box: the (landed) event, reflect now.
+        if (vx > 0.0 and x >= x_hi - AT_EVENT) or (vx < 0.0 and x <= x_lo + AT_EVENT):
+            vx = -vx
+        if (vy > 0.0 and y >= y_hi - AT_EVENT) or (vy < 0.0 and y <= y_lo + AT_EVENT):
+            vy = -vy
+        self.v[j] = v = complex(vx, vy)
+        tx = (x_hi - x) / vx if vx > 0.0 else ((x_lo - x) / vx if vx < 0.0 else math.inf)
+        ty = (y_hi - y) / vy if vy > 0.0 else ((y_lo - y) / vy if vy < 0.0 else math.inf)
+        t = min(tx, ty)  # [s] to the next wall contact at the nominal speed
+        speed = self.speed[j]
+        if t == math.inf:
+            self._hold(j, p, vz, clock, dt, math.inf, speed, p, v)
+            return
+        # The contact point: the touching component(s) exactly on the wall, the other inside the box.
+        xt, yt = x + vx * t, y + vy * t
+        xt = x_hi if vx > 0.0 and xt >= x_hi - AT_EVENT else (x_lo if vx < 0.0 and xt <= x_lo + AT_EVENT
+                                                               else min(max(xt, x_lo), x_hi))
+        yt = y_hi if vy > 0.0 and yt >= y_hi - AT_EVENT else (y_lo if vy < 0.0 and yt <= y_lo + AT_EVENT
+                                                               else min(max(yt, y_lo), y_hi))
+        self._hold(j, p, vz, clock, dt, speed * t, speed, complex(xt, yt), v)
 
-    def event(self, z: Complex, vz: Complex, clock: float, dt: float) -> None:
-        """Move, then fold every coordinate back into its box; a fold flips that velocity."""
-        i = self.index
-        p = z[i].view(np.float64).reshape(-1, 2)
-        v = vz[i].view(np.float64).reshape(-1, 2)
-        raw = p - self.lo + v * dt
-        period = np.mod(raw, self.two_span)
-        reflected = period > self.span
-        p_new = self.lo + np.where(reflected, self.two_span - period, period)
-        v_new = np.where(reflected, -v, v)
-        z[i] = p_new.view(np.complex128).reshape(-1)
-        vz[i] = v_new.view(np.complex128).reshape(-1)
-        self._schedule(z, vz, clock)
-
-
-@dataclass(frozen=True)
-class PathTables:
-    """Per-segment tables of G polylines padded to S segments (row g, column k = segment k).
-
-    Attributes:
-        inner: Arc length at the interior breakpoints, (G, S−1) [m]; padding is +inf.
-        start: Segment start points, (G, S) complex [m].
-        seg: Segment vectors end − start, (G, S) complex [m].
-        cum: Arc length at each segment start, (G, S) [m].
-        den: Arc length of each segment, (G, S) [m] (padding 1).
-        vel: Velocity along each segment, (G, S) complex [m/s].
-        total: Path length, (G,) [m].
-        speed: (G,) [m/s].
-    """
-
-    inner: NDArray[np.float64]
-    start: Complex
-    seg: Complex
-    cum: NDArray[np.float64]
-    den: NDArray[np.float64]
-    vel: Complex
-    total: NDArray[np.float64]
-    speed: NDArray[np.float64]
+    def _apply_event(self, j: int) -> None:
+        """Nothing to do here: :meth:`_plan_one` reflects a component standing on its wall."""
 
 
-def path_tables(points: Sequence[NDArray[np.float64]], cums: Sequence[NDArray[np.float64]],
-                speeds: Sequence[float]) -> PathTables:
-    """Build the padded tables of several polylines.
+class WaypointsBatch(EventBatch):
+    """Constant speed along polylines, all in one mode; corners, reversals and the end are the events.
+
+    Modes: ``"loop"`` (the closing leg is part of the path), ``"pingpong"`` (retrace backwards) and
+    ``"stop"`` (halt at the last point). Between events an obstacle moves along its current segment;
+    at every event it is put exactly on the waypoint, so it never drifts off its path.
 
     Args:
         points: Per path, its points (K_g, 2) [m] (a loop already closed).
         cums: Per path, the arc length at each point (K_g,) [m].
         speeds: Per path, the speed [m/s].
-
-    Returns:
-        The tables.
-    """
-    g, s = len(points), max(len(p) - 1 for p in points)
-    inner = np.full((g, max(s - 1, 0)), np.inf)
-    start = np.zeros((g, s), dtype=np.complex128)
-    seg = np.zeros((g, s), dtype=np.complex128)
-    vel = np.zeros((g, s), dtype=np.complex128)
-    cum = np.zeros((g, s))
-    den = np.ones((g, s))
-    for row, (pts, c, speed) in enumerate(zip(points, cums, speeds, strict=True)):
-        k = len(pts) - 1
-        inner[row, : k - 1] = c[1:-1]
-        d = pts[1:] - pts[:-1]
-        length = np.hypot(d[:, 0], d[:, 1])
-        start[row, :k] = pts[:-1, 0] + 1j * pts[:-1, 1]
-        seg[row, :k] = d[:, 0] + 1j * d[:, 1]
-        vel[row, :k] = speed * d[:, 0] / length + 1j * (speed * d[:, 1] / length)
-        cum[row, :k] = c[:-1]
-        den[row, :k] = c[1:] - c[:-1]
-    total = np.array([c[-1] for c in cums], dtype=np.float64)
-    return PathTables(inner, start, seg, cum, den, vel, total, np.asarray(speeds, dtype=np.float64))
-
-
-class WaypointsBatch(Batch):
-    """Constant speed along polylines, all in one mode; corners and arrivals are the events.
-
-    Modes: ``"loop"`` (the closing leg is part of the path), ``"pingpong"`` (retrace backwards) and
-    ``"stop"`` (halt at the last point). At an event the arc length travelled is
-    ``offset + speed·clock``, so positions never drift from the path.
-
-    Args:
-        tables: The paths' tables.
-        offsets: Arc length already travelled at t = 0, (G,) [m].
+        offsets: Arc length already travelled along the (looped or ping-ponged) path at t = 0, (G,) [m].
         mode: ``"loop"``, ``"pingpong"`` or ``"stop"``.
-        index: Their place in the caller's arrays.
+        index: Their place in the engine's arrays.
     """
 
-    def __init__(self, tables: PathTables, offsets: NDArray[np.float64], mode: str, index: Index) -> None:
+    def __init__(self, points: Sequence[NDArray[np.float64]], cums: Sequence[NDArray[np.float64]],
+                 speeds: Sequence[float], offsets: Sequence[float], mode: str, index: Index) -> None:
         super().__init__(index)
         if mode not in ("loop", "pingpong", "stop"):
             raise ValueError(f"unknown waypoint mode {mode!r}")
-        self.t = tables
         self.mode = mode
-        self.offsets = np.asarray(offsets, dtype=np.float64)
-        self.rows = np.arange(tables.total.shape[0])
-        self.two_total = 2.0 * tables.total
-        self.seg_end = tables.cum + tables.den  # [m] arc length at each segment's end
-        self.single = tables.start.shape[1] == 1
+        self.pts = [[complex(x, y) for x, y in np.asarray(p, dtype=np.float64).tolist()] for p in points]
+        self.cum = [np.asarray(c, dtype=np.float64).tolist() for c in cums]
+        self.speed = [float(s) for s in speeds]
+        self.offsets = [float(o) for o in offsets]
+        # [m/s] velocity along each segment
+        self.vel = [[s * (b - a) / abs(b - a) for a, b in itertools.pairwise(p)]
+                    for p, s in zip(self.pts, self.speed, strict=True)]
+        g = len(self.pts)
+        self.k = [0] * g  # current segment
+        self.sign = [1] * g  # +1 forward along it, −1 backward (ping-pong)
+        self.stopped = [False] * g
 
     def reset(self, z: Complex, vz: Complex) -> None:
-        """Back to the offsets along the paths."""
-        self.event(z, vz, 0.0, 0.0)
+        """Put every obstacle ``offset`` along its path, on the segment it moves along."""
+        for j, s in enumerate(self.offsets):
+            pts, cum = self.pts[j], self.cum[j]
+            n, total = len(pts) - 1, cum[-1]
+            sign, stopped = 1, False
+            if self.mode == "stop":
+                d, stopped = min(s, total), s >= total
+            elif self.mode == "loop":
+                d = s % total
+            else:
+                period = s % (2.0 * total)
+                d, sign = (2.0 * total - period, -1) if period > total else (period, 1)
+            # At a waypoint, the segment it leaves along (forward: the next one, backward: the previous).
+            k = bisect.bisect_right(cum, d) - 1 if sign > 0 else bisect.bisect_left(cum, d) - 1
+            k = min(max(k, 0), n - 1)
+            self.k[j], self.sign[j], self.stopped[j] = k, sign, stopped
+            w = self.where[j]
+            z[w] = pts[n] if stopped else pts[k] + (d - cum[k]) / (cum[k + 1] - cum[k]) * (pts[k + 1] - pts[k])
+            vz[w] = 0.0 if stopped else sign * self.vel[j][k]
 
-    def _coordinate(self, s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-        """Distance along the polyline and direction sign (None: all forward)."""
-        t = self.t
+    def _next_point(self, j: int) -> complex:
+        k = self.k[j]
+        return self.pts[j][k + 1] if self.sign[j] > 0 else self.pts[j][k]
+
+    def _plan_one(self, j: int, z: Complex, vz: Complex, clock: float, dt: float) -> None:
+        w = self.where[j]
+        p = complex(z[w])
+        for _ in range(len(self.pts[j]) + 1):  # standing on the next waypoint already: take it now
+            if self.stopped[j]:
+                self._hold(j, p, vz, clock, dt, math.inf, self.speed[j], p, 0j)
+                return
+            target = self._next_point(j)
+            distance = abs(target - p)
+            if distance > AT_EVENT:
+                break
+            z[w] = p = target
+            self._apply_event(j)
+        self._hold(j, p, vz, clock, dt, distance, self.speed[j], target, self.sign[j] * self.vel[j][self.k[j]])
+
+    def _apply_event(self, j: int) -> None:
+        """On the next waypoint: turn onto the next segment, reverse, or stop."""
+        k, last = self.k[j], len(self.pts[j]) - 2
         if self.mode == "loop":
-            return s % t.total, None
-        if self.mode == "stop":
-            return np.minimum(s, t.total), None
-        period = s % self.two_total
-        back = period > t.total
-        return np.where(back, self.two_total - period, period), np.where(back, -1.0, 1.0)
-
-    def event(self, z: Complex, vz: Complex, clock: float, dt: float) -> None:
-        """Evaluate every path at arc length ``offset + speed·clock`` and schedule the next corner."""
-        t = self.t
-        s = self.offsets + t.speed * clock
-        d, sign = self._coordinate(s)
-        if self.single:  # one segment per path: no corner to look up
-            start, cum, den, seg, vel, end = t.start[:, 0], t.cum[:, 0], t.den[:, 0], t.seg[:, 0], \
-                t.vel[:, 0], self.seg_end[:, 0]
-            cum_v, end_v = cum, end
+            self.k[j] = 0 if k == last else k + 1
+        elif self.mode == "stop":
+            if k == last:
+                self.stopped[j] = True
+            else:
+                self.k[j] = k + 1
+        elif self.sign[j] > 0:
+            if k == last:
+                self.sign[j] = -1
+            else:
+                self.k[j] = k + 1
+        elif k == 0:
+            self.sign[j] = 1
         else:
-            r = self.rows
-            k = (t.inner <= d[:, None]).sum(1)
-            start, cum, den, seg = t.start[r, k], t.cum[r, k], t.den[r, k], t.seg[r, k]
-            probe = d + _PROBE if sign is None else d + _PROBE * sign
-            kv = (t.inner <= probe[:, None]).sum(1)
-            vel, cum_v, end_v = t.vel[r, kv], t.cum[r, kv], self.seg_end[r, kv]
-        z[self.index] = start + (d - cum) / den * seg
-        if sign is None:
-            left = end_v - d
-        else:
-            vel = vel * sign
-            left = np.where(sign > 0, end_v - d, d - cum_v)
-        if self.mode == "stop":
-            arrived = s >= t.total
-            vel = np.where(arrived, 0.0, vel)
-            left = np.where(arrived, np.inf, left)
-        vz[self.index] = vel
-        self.t_next = clock + float((left / t.speed).min())
+            self.k[j] = k - 1
 
 
 class GenericBatch(Batch):
-    """User-defined models, stepped one by one through their own ``step``.
+    """User-defined models, stepped one by one through their own ``step`` (every step).
+
+    Such a model should hold its velocity over each step, as the built-in ones do, for the safety
+    filter's ∂h/∂t to be exact; nothing here enforces it.
 
     Args:
         models: The models (the set's private copies).
-        index: Their place in the caller's arrays.
+        index: Their place in the engine's arrays.
     """
 
     def __init__(self, models: Sequence[MotionModel], index: Index) -> None:
         super().__init__(index)
-        self.t_next = -math.inf
+        self.t_due = -math.inf
         self.models = list(models)
-        self.where = np.arange(index.start, index.stop) if isinstance(index, slice) else index
 
     def _write(self, z: Complex, vz: Complex) -> None:
         for i, m in zip(self.where, self.models, strict=True):
@@ -316,7 +397,11 @@ class GenericBatch(Batch):
             m.reset()
         self._write(z, vz)
 
-    def event(self, z: Complex, vz: Complex, clock: float, dt: float) -> None:
+    def plan(self, z: Complex, vz: Complex, clock: float, dt: float) -> None:
+        """Nothing: the models plan themselves."""
+        self.t_due = -math.inf
+
+    def update(self, z: Complex, vz: Complex, clock: float, dt: float) -> None:
         """Step every model by ``dt`` [s]."""
         for m in self.models:
             m.step(dt)

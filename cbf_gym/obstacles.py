@@ -1,4 +1,4 @@
-"""Motion models of circular obstacles, pure numpy and vectorised.
+"""Motion models of circular obstacles, pure numpy and vectorised, sampled at the control rate.
 
 Each model moves one obstacle centre and reports its position [m] and velocity [m/s]; the velocity is
 what the time-varying CBF's ∂h/∂t uses. Models are deterministic given their construction; random
@@ -11,20 +11,42 @@ scenes draw their parameters from the environment's ``np_random`` (see :mod:`cbf
 * :class:`Waypoints` — along a polyline at constant speed, looping, ping-ponging or stopping.
 * :class:`Bouncing` — constant speed, reflected by the walls of a rectangular arena.
 
-The arithmetic lives in batch kernels (:mod:`cbf_gym._motion_kernels`) that advance every obstacle
-of one kind at once on complex positions ``x + iy``. Between events (a bounce, a waypoint corner, an
-arrival) every obstacle moves in a straight line, so a step of the whole set is usually the single
-operation ``z += vz·dt``; only the kernels whose event falls inside a step do their exact update. A
-single model steps through a batch of one, and :class:`ObstacleSet` groups a scene's obstacles by
-kind, so both paths run the same code (they agree to rounding, ~1e-15 m). A user-defined
-:class:`MotionModel` subclass that implements ``_reset`` and ``step`` on ``self._p``/``self._v``
-still works (stepped one by one).
+**Sampled motion.** Motion is sampled at the control rate: over each ``step(dt)`` an obstacle moves
+exactly ``z(t0 + τ) = z(t0) + ż(t0)·τ``, τ ∈ [0, dt], at the velocity ż(t0) it reported at the step's
+start, and its velocity changes only at step boundaries. The safety filter's time-varying CBF uses
+∂h/∂t = −2Δ·ż_i with ż_i read at the step's start, which is exact only if obstacles hold their
+velocity over the step; a bounce, corner or stop inside a step would break that (a robot can then be
+hit although every QP was feasible). So at each step start, when the path distance d to the next
+event (the disc touching a wall, the next waypoint, the end of a stopping path) is at most
+``speed·dt``, the step's velocity is shortened to speed ``d/dt`` in the same direction; the obstacle
+lands exactly on the event point at the step's end, the event is applied there (the normal
+component reflected, the next segment's direction taken, or the obstacle stopped) and the next step
+uses the new velocity. The reported velocity is always the one held over the coming step (planned
+for the step length given at construction, 0.1 s by default, or the last one taken: a step of another
+length re-plans for it first). Static and constant-velocity motion are unaffected; paths whose
+events fall on step boundaries (the paper's segments: 3.2 m at 0.5 m/s = 64 steps of 0.1 s) take no
+shortened step.
+
+The arithmetic lives in kernels (:mod:`cbf_gym._motion_kernels`): every step advances all obstacles
+with the single vectorised operation ``z += vz·dt`` on complex positions ``x + iy``; only at the step
+ends around an event does a kernel update the obstacle concerned. A single model steps through a
+kernel of one, and :class:`ObstacleSet` groups a scene's obstacles by kind, so both paths run the
+same code and agree exactly. A user-defined :class:`MotionModel` subclass that implements ``_reset``
+and ``step`` on ``self._p``/``self._v`` still works (stepped one by one; it should hold its velocity
+over each step too).
 
 Example:
     >>> obstacles = ObstacleSet([Obstacle(0.4, ConstantVelocity((0.0, 0.0), (1.0, 0.0)))])
     >>> obstacles.step(0.5)
     >>> obstacles.positions.tolist()
     [[0.5, 0.0]]
+    >>> wall = ObstacleSet([Obstacle(0.5, Bouncing((0.0, 0.0), (1.0, 0.0), (-1.0, 1.0, -1.0, 1.0), 0.5))])
+    >>> wall.velocities.tolist()  # 0.5 m to the wall: 5 whole steps of 0.1 s
+    [[1.0, 0.0]]
+    >>> for _ in range(5):
+    ...     wall.step(0.1)
+    >>> wall.positions.tolist(), wall.velocities.tolist()  # on the wall exactly, reflected
+    ([[0.5, 0.0]], [[-1.0, 0.0]])
 """
 
 from __future__ import annotations
@@ -39,16 +61,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cbf_gym._motion_kernels import (
-    EVENT_GUARD,
     Batch,
     BouncingBatch,
     ConstantVelocityBatch,
     GenericBatch,
     StaticBatch,
     WaypointsBatch,
-    path_tables,
 )
-from cbf_gym.obstacle_set import ObstacleSet
+from cbf_gym.obstacle_set import DEFAULT_DT, ObstacleSet, SampledMotion
 from cbf_gym.params import as_vector
 
 __all__ = [
@@ -100,7 +120,7 @@ class MotionModel(ABC):
 
     @property
     def velocity(self) -> NDArray[np.float64]:
-        """Current velocity (vx, vy) [m/s] (a copy)."""
+        """Velocity held over the coming step (vx, vy) [m/s] (a copy)."""
         return self._v.copy()
 
     @property
@@ -137,47 +157,48 @@ class MotionModel(ABC):
 
 
 class _Batched(MotionModel):
-    """A built-in model: a batch of one of its own kernel holds its state (built on first use)."""
+    """A built-in model: a sampled-motion engine of one of its own kernel holds its state (built on first use).
 
-    _solo: Batch | None = None
+    Its velocities are planned for steps of 0.1 s until the first :meth:`step`, then for the length
+    of the last step taken.
+    """
 
-    def _solo_batch(self) -> Batch:
+    _solo: SampledMotion | None = None
+
+    def _solo_motion(self) -> SampledMotion:
         if self._solo is None:
-            self._z = np.zeros(1, dtype=np.complex128)
-            self._vz = np.zeros(1, dtype=np.complex128)
-            self._clock = 0.0  # [s]
-            self._solo = self.make_batch([self], slice(0, 1))
-            self._solo.reset(self._z, self._vz)
+            self._solo = SampledMotion([self.make_batch([self], slice(0, 1))], 1, DEFAULT_DT)
             self._sync()
         return self._solo
 
     def _sync(self) -> None:
-        self._p = np.array([self._z[0].real, self._z[0].imag])
-        self._v = np.array([self._vz[0].real, self._vz[0].imag])
+        assert self._solo is not None
+        z, vz = complex(self._solo.z[0]), complex(self._solo.vz[0])
+        self._p = np.array([z.real, z.imag])
+        self._v = np.array([vz.real, vz.imag])
 
     @property
     def position(self) -> NDArray[np.float64]:
         """Current centre (x, y) [m] (a copy)."""
-        self._solo_batch()
+        self._solo_motion()
         return self._p.copy()
 
     @property
     def velocity(self) -> NDArray[np.float64]:
-        """Current velocity (vx, vy) [m/s] (a copy)."""
-        self._solo_batch()
+        """Velocity held over the coming step (vx, vy) [m/s] (a copy)."""
+        self._solo_motion()
         return self._v.copy()
 
     def _reset(self) -> None:
         self._solo = None  # rebuilt, at t = 0, on the next use
 
     def step(self, dt: float) -> None:
-        """Advance by ``dt`` [s]."""
-        solo = self._solo_batch()
-        self._clock += dt
-        if self._clock < solo.t_next - EVENT_GUARD:
-            solo.linear(self._z, self._vz, dt)
-        else:
-            solo.event(self._z, self._vz, self._clock, dt)
+        """Advance by ``dt`` [s], in a straight line at :attr:`velocity`.
+
+        Raises:
+            ValueError: ``dt`` not finite and > 0.
+        """
+        self._solo_motion().step(dt)
         self._sync()
 
     def batch_key(self) -> object:
@@ -226,7 +247,10 @@ class ConstantVelocity(_Batched):
 
 
 class Waypoints(_Batched):
-    """Motion along a polyline at constant speed.
+    """Motion along a polyline at constant speed, each waypoint reached exactly at a step's end.
+
+    A step whose nominal travel would pass the next waypoint (or the end) is shortened to end on it;
+    the next step leaves along the next segment (ping-pong: back along the same one).
 
     Args:
         waypoints: At least two points (x, y) [m]; the obstacle starts at the first.
@@ -292,10 +316,9 @@ class Waypoints(_Batched):
 
     def make_batch(self, models: Sequence[MotionModel], index: slice | NDArray[np.intp]) -> Batch:
         """The kernel of this model's mode (stop, loop or ping-pong)."""
-        tables = path_tables([m._pts for m in models], [m._cum for m in models],  # type: ignore[attr-defined]
-                             [m.speed for m in models])  # type: ignore[attr-defined]
-        offsets = np.array([m.offset for m in models])  # type: ignore[attr-defined]
-        return WaypointsBatch(tables, offsets, self.mode, index)
+        return WaypointsBatch([m._pts for m in models], [m._cum for m in models],  # type: ignore[attr-defined]
+                              [m.speed for m in models], [m.offset for m in models],  # type: ignore[attr-defined]
+                              self.mode, index)
 
     def batch_key(self) -> object:
         """Waypoint models share a kernel per mode."""
@@ -304,6 +327,9 @@ class Waypoints(_Batched):
 
 class Segment(Waypoints):
     """From ``start`` to ``end`` at constant ``speed``, then stop (the paper's moving obstacles).
+
+    The last step ends exactly on ``end`` (shortened when ``|end − start|/speed`` is not a whole
+    number of steps); the velocity is zero from then on.
 
     Args:
         start: Initial centre (x, y) [m].
@@ -318,6 +344,10 @@ class Segment(Waypoints):
 
 class Bouncing(_Batched):
     """Constant speed, reflected specularly by the walls of a rectangular arena.
+
+    The disc touches a wall exactly at a step's end (that step shortened when needed) and the
+    normal velocity component is reversed for the next step, so at most one bounce per step; the
+    centre never leaves the arena shrunk by ``radius``.
 
     Args:
         position: Initial centre (x, y) [m], inside the arena shrunk by ``radius``.
@@ -343,7 +373,7 @@ class Bouncing(_Batched):
 
     @property
     def max_speed(self) -> float:
-        """|velocity| [m/s] (reflections keep the speed)."""
+        """|velocity| [m/s] (reflections keep the speed; shortened steps are slower)."""
         return float(np.hypot(*self._v0))
 
     def make_batch(self, models: Sequence[MotionModel], index: slice | NDArray[np.intp]) -> Batch:

@@ -193,7 +193,7 @@ def simulate(
     dt = p.sim.dt
     r = p.robot
     controller.reset()
-    obstacles = ObstacleSet(scenario.obstacles)
+    obstacles = ObstacleSet(scenario.obstacles, dt=dt)
     n_obs = len(obstacles)
     state = np.asarray(scenario.start, dtype=np.float64).copy()
     goal = np.asarray(scenario.goal, dtype=np.float64)

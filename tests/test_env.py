@@ -15,7 +15,7 @@ import pytest
 import cbf_gym
 from cbf_gym import CLFCBFQP, Params, SafetyState, SimParams, Walls, paper_static, simulate
 from cbf_gym.envs import ENV_IDS, UnicycleNavEnv, register_envs
-from cbf_gym.envs.sweep import arc_deviation
+from cbf_gym.envs.sweep import arc_deviation, swept_wall_clearance
 from cbf_gym.scenarios import LEVELS, random_scene
 from cbf_gym.simulation import step_clearance
 
@@ -186,25 +186,71 @@ def test_fast_pass_through_is_detected() -> None:
     assert coarse[0] > 0  # the core's 10-sample reference misses it
 
 
-def test_min_clearance_matches_dense_reference() -> None:
-    """During-step clearance against a 2000-sample reference: within the arc-to-chord bound."""
+@pytest.mark.parametrize("arena, speed", [(30.0, None), (6.0, 3.0)])
+def test_min_clearance_matches_dense_reference(arena: float, speed: float | None) -> None:
+    """During-step clearance against a 2000-sample reference: within the arc-to-chord bound.
+
+    The reference moves each obstacle linearly from its start to its end position, the true motion
+    (sampled): also in a small arena with fast obstacles, where many steps end on a bounce.
+    """
     rng = np.random.default_rng(0)
-    env = UnicycleNavEnv(level=2, arena_size=(30.0, 30.0), n_obstacles=6)  # walls far away
+    env = UnicycleNavEnv(level=2, arena_size=(arena, arena), n_obstacles=6, max_speed=speed,
+                         terminate_on_collision=False)
     env.reset(seed=4)
-    worst = 0.0
-    for _ in range(40):
+    worst, bounces = 0.0, 0
+    for _ in range(60):
         s0 = env.safety_state()
         a = rng.uniform(-1, 1, 2)
-        _, _, terminated, _, info = env.step(a)
+        info = env.step(a)[4]
         s1 = env.safety_state()
+        bounces += int(np.any(s1.obstacle_velocities * s0.obstacle_velocities < 0))
         u = s1.previous_action
         ref = step_clearance(s0.robot, u, 0.1, 0.15, 0.25, s0.obstacle_positions, s1.obstacle_positions,
                              s0.obstacle_radii, substeps=2000).min()
+        ref = min(ref, swept_wall_clearance(s0.robot, u[0], u[1], 0.1, 0.15, 0.25, s0.walls.normals,
+                                            s0.walls.offsets, 2000).min())
         bound = arc_deviation(u[0], u[1], 0.1, 0.15) + 1e-6
         worst = max(worst, abs(info["min_clearance"] - ref) / bound)
-        if terminated:
-            env.reset()
     assert worst <= 1.0
+    assert bounces > (10 if speed else -1)
+
+
+def test_obstacles_move_linearly_at_the_reported_velocity() -> None:
+    """Sampled motion in the env: each step moves every obstacle by safety_state's velocity × dt."""
+    for kwargs in ({"level": 1}, {"level": 2}, {"level": 2, "max_speed": 4.0, "arena_size": (6.0, 6.0)},
+                   {"motion": "waypoints", "max_speed": 2.0}):
+        env = UnicycleNavEnv(**kwargs, n_obstacles=6, terminate_on_collision=False)
+        env.reset(seed=2)
+        x0, x1, y0, y1 = env.source.arena
+        for _ in range(150):
+            s0 = env.safety_state()
+            env.step(np.zeros(2))
+            s1 = env.safety_state()
+            moved = s1.obstacle_positions - s0.obstacle_positions
+            np.testing.assert_allclose(moved, s0.obstacle_velocities * s0.dt, rtol=0, atol=1e-12)
+            lo = s1.obstacle_positions - s1.obstacle_radii[:, None]
+            hi = s1.obstacle_positions + s1.obstacle_radii[:, None]
+            assert np.all(lo >= [x0 - 1e-12, y0 - 1e-12]) and np.all(hi <= [x1 + 1e-12, y1 + 1e-12])
+
+
+def test_filter_safe_when_an_obstacle_reverses_mid_step() -> None:
+    """Regression: obstacle 0 of this scene reverses at its path's end near step 213. When it did so
+    inside a step, the filter's constant-velocity ∂h/∂t was wrong and the robot was hit with every QP
+    feasible; with sampled motion the reversal happens at a step boundary."""
+    from agents.factory import make_env
+    from agents.policies import CLFPolicy
+
+    env = make_env("cbf_gym/UnicycleNav-v0", filtered=True)
+    policy = CLFPolicy(env)
+    obs, _ = env.reset(seed=5)
+    infeasible = 0
+    for _ in range(300):
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        infeasible += not info["filter_feasible"]
+        assert not (info["collision"] and infeasible == 0)
+        if terminated or truncated:
+            break
 
 
 def test_safety_state_is_a_read_only_snapshot() -> None:

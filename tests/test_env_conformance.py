@@ -101,8 +101,12 @@ def test_random_scenes_reset_clear_and_obs_in_space(seed: int, level: int, motio
         assert gaps.min() >= cfg.goal_clearance - 1e-12  # the goal is not inside an obstacle
         assert (np.hypot(*(s.obstacle_positions - c).T) - s.obstacle_radii - s.robot_radius).min() >= 0.5 - 1e-12
     for a in actions:
+        s0 = env.safety_state()
         obs, reward, terminated, _, info = env.step(np.array(a, dtype=np.float32))
         assert obs in env.observation_space and np.isfinite(reward)
         assert info["collision"] == (info["min_clearance"] < 0)
+        s1 = env.safety_state()  # sampled motion: obstacles moved linearly at the velocity reported before
+        np.testing.assert_allclose(s1.obstacle_positions - s0.obstacle_positions, s0.obstacle_velocities * s0.dt,
+                                   rtol=0, atol=1e-12)
         if terminated:
             break

@@ -178,9 +178,11 @@ def test_random_scenes_are_valid(seed: int, level: int, motion: str | None, n: i
         gaps = np.hypot(*(world.positions - c).T) - ROBOT.radius - world.radii
         assert np.all(gaps >= margin - 1e-12)
         assert min(c[0] - x0, x1 - c[0], c[1] - y0, y1 - c[1]) - ROBOT.radius >= cfg.wall_margin - 1e-12
-    for _ in range(50):  # obstacles never leave the arena
+    for _ in range(200):  # obstacles never leave the arena; each step is linear at the reported velocity
+        p0, v0 = world.positions, world.velocities
         world.step(0.1)
+        np.testing.assert_allclose(world.positions - p0, v0 * 0.1, rtol=0, atol=1e-12)
         lo = world.positions - world.radii[:, None]
         hi = world.positions + world.radii[:, None]
-        assert np.all(lo >= [x0 - 1e-9, y0 - 1e-9]) and np.all(hi <= [x1 + 1e-9, y1 + 1e-9])
+        assert np.all(lo >= [x0 - 1e-12, y0 - 1e-12]) and np.all(hi <= [x1 + 1e-12, y1 + 1e-12])
         assert np.all(np.hypot(*world.velocities.T) <= cfg.speed_bound + 1e-12)

@@ -1,10 +1,12 @@
 """Clearance of the robot disc *during* a control step, on the true geometry (pure numpy).
 
 Over one zero-order-hold step the robot centre (``l`` ahead of the rear axle) follows a circular arc
-and each obstacle is taken to move on the straight chord from its position at the step's start to
-its position at the step's end (exact for static, constant-velocity and straight-segment motion; a
-chord across a bounce or a waypoint corner). Relative to the robot, each obstacle then sweeps a
-curve whose distance to the origin we minimise in closed form on chords:
+and each obstacle moves on the straight chord from its position at the step's start to its position
+at the step's end. That chord is the obstacle's true path for every built-in motion model: obstacle
+motion is sampled at the control rate (:mod:`cbf_gym.obstacles`), each obstacle holding its velocity
+over the step, and bounces, corners and stops happen only at step boundaries. (A user-defined model
+that changes velocity inside a step is seen on its chord.) Relative to the robot, each obstacle then
+sweeps a curve whose distance to the origin we minimise in closed form on chords:
 
 * :func:`closest_approach` — min over τ ∈ [0, 1] of |a + τb|, exact for linear relative motion, so
   an obstacle that passes through the robot within one step is never missed, however fast;

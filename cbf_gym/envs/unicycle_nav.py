@@ -48,6 +48,18 @@ class UnicycleNavEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     pass-through is never missed. It owns the world; a safety filter reads it through
     :meth:`safety_state`. All physical numbers come from ``params`` (:class:`~cbf_gym.params.Params`).
 
+    Obstacle motion is *sampled at the control rate*: over each step every obstacle moves in a
+    straight line, ``z(t0 + τ) = z(t0) + ż(t0)·τ`` for τ ∈ [0, dt], at the velocity ż(t0) that
+    :meth:`safety_state` (and the observation) reported at the step's start; velocities change only
+    at step boundaries. Why: the safety filter's time-varying CBF uses ∂h/∂t = −2Δ·ż_i with ż_i read at
+    the step's start, which is exact only if each obstacle holds that velocity over the step; a world
+    whose obstacles change velocity mid-step violates that, and the robot can be hit although every QP
+    was feasible. So a bounce off a wall, a waypoint corner, a reversal or a stop never falls inside a
+    step: the step that would cross it is shortened (same direction, lower speed) to end exactly on
+    the event point, and the new velocity applies from the next step (see
+    :mod:`cbf_gym.obstacles`). The paper's moving obstacles (3.2 m and 4.7 m at 0.5 m/s, dt = 0.1 s)
+    take whole steps only and are unaffected.
+
     ## Action Space
 
     ``Box(-1, 1, (2,), float32)``: a normalised (v, ω). It is clipped to [-1, 1] and scaled to

@@ -164,7 +164,7 @@ class World:
         self.layout = layout
         self.contained = contained and scene.arena is not None
         self.lookahead, self.radius, self.dt = r.lookahead, r.radius, params.sim.dt
-        self.obstacles = ObstacleSet(scene.obstacles)
+        self.obstacles = ObstacleSet(scene.obstacles, dt=self.dt)  # motion sampled at the control rate
         self.n = len(self.obstacles)
         self.rsum = self.obstacles.radii + r.radius  # [m] centre distance at contact
         self.goal = _read_only(np.asarray(scene.goal, dtype=np.float64).copy())
@@ -252,7 +252,9 @@ class World:
     def obstacle_sweep_min(self, rel0: NDArray[np.complex128], robot_travel: float) -> float:
         """Smallest clearance to any obstacle during the step just taken, on chords [m].
 
-        Exact for straight driving; within the arc's deviation from its chord when turning. The
+        Every obstacle moved on the straight chord from its start to its end position (sampled
+        motion), so this is exact for straight driving and within the arc's deviation from its chord
+        when turning. The
         obstacles are visited nearest first (by clearance at the step's end): an obstacle's
         clearance during the step is at least its end value less its relative travel, at most
         ``robot_travel`` plus the fastest obstacle's travel, so the walk stops as soon as the next
