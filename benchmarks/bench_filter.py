@@ -153,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
         ppo = part2(args.ppo_steps, args.seed)
         result["ppo"] = ppo
         lines += ["", f"PPO (MlpPolicy, 1 thread, {args.ppo_steps} steps): {ppo['no_filter']:.0f} steps/s without "
-                  f"the filter, {ppo['filter']:.0f} steps/s with it: {ppo['slowdown']:+.1%}."]
+                  f"the filter, {ppo['filter']:.0f} steps/s with it: {1 - ppo['filter'] / ppo['no_filter']:.0%} fewer "
+                  f"steps per second (wall time ×{1 + ppo['slowdown']:.2f})."]
     text = "\n".join(lines)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
