@@ -33,6 +33,7 @@ __all__ = [
     "RobotParams",
     "SimParams",
     "SolverParams",
+    "clipped_action",
 ]
 
 BarrierKind = Literal["rear_axle", "traditional", "hocbf"]
@@ -285,3 +286,29 @@ def as_vector(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return arr.copy()
+
+
+def clipped_action(action: Any) -> tuple[float, float]:
+    """A normalised 2-D action, validated and clipped to [-1, 1]² (the env's and the filter's rule).
+
+    Args:
+        action: Anything numpy reads as two numbers (a float32 array from a policy, a list, ...).
+
+    Returns:
+        ``(a0, a1)`` as Python floats, each in [-1, 1].
+
+    Raises:
+        ValueError: For a wrong shape or a NaN/inf entry (naming it), before any state is touched.
+    """
+    if not (isinstance(action, np.ndarray) and action.shape == (2,) and action.dtype.kind == "f"):
+        try:
+            action = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"action must be 2 numbers, got {action!r}") from exc
+        if action.shape != (2,):
+            raise ValueError(f"action must have shape (2,), got {action.shape}")
+    a0, a1 = action.tolist()
+    if not (math.isfinite(a0) and math.isfinite(a1)):
+        raise ValueError(f"action must be finite, got {[a0, a1]}")
+    return min(1.0, max(-1.0, a0)), min(1.0, max(-1.0, a1))
+

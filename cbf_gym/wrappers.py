@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from cbf_gym.certificates import BarrierTerms
 from cbf_gym.controllers import CLFCBFQP
 from cbf_gym.fallback import maximin_action
-from cbf_gym.params import Params
+from cbf_gym.params import Params, clipped_action
 from cbf_gym.solvers import QPResult
 
 __all__ = ["DEFAULT_SAMPLED_DATA_MARGIN", "InfeasibleQPError", "SafetyFilter", "SolveTimeStats", "sampled_data_margin"]
@@ -228,17 +228,6 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         return obs, info
 
     # ------------------------------------------------------------------ the filter
-    def _validate(self, action: Any) -> NDArray[np.float64]:
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"action must be 2 numbers, got {action!r}") from exc
-        if a.shape != (2,):
-            raise ValueError(f"action must have shape (2,), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        return a
-
     def filter(self, action: Any) -> tuple[NDArray[np.float64], dict[str, Any]]:
         """Compute the safe action for a proposal without stepping the env.
 
@@ -252,9 +241,8 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
             ValueError: For a NaN/inf or wrongly shaped proposal.
             InfeasibleQPError: When the QP fails and ``on_infeasible="raise"``.
         """
-        a = self._validate(action)
-        proposed = np.minimum(np.maximum(a, -1.0), 1.0)
-        proposed *= self._u_max
+        a0, a1 = clipped_action(action)
+        proposed = np.array([a0 * self._u_max[0], a1 * self._u_max[1]])
         s = self.env.unwrapped.safety_state()
         n_barriers = s.obstacle_radii.shape[0] + (0 if s.walls is None else len(s.walls))
         if n_barriers > self.controller.max_barriers:

@@ -16,7 +16,7 @@ from cbf_gym.dynamics import step_exact
 from cbf_gym.envs.observation import N_HEAD, OBSTACLE_FEATURES, ObservationLayout
 from cbf_gym.envs.sweep import arc_deviation, pieces_for, swept_clearance, swept_wall_clearance
 from cbf_gym.envs.world import SceneSource, World, resolve_scene
-from cbf_gym.params import Params, SimParams
+from cbf_gym.params import Params, SimParams, clipped_action
 from cbf_gym.safety_state import SafetyState
 
 __all__ = ["UnicycleNavEnv"]
@@ -246,7 +246,7 @@ class UnicycleNavEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             ValueError: On a NaN/inf action or a wrong shape (the state is left untouched).
         """
         w = self._world if self._world is not None else self._require_world()
-        a0, a1 = self._normalised_action(action)
+        a0, a1 = clipped_action(action)
         before = w.distance_to_goal
         min_clearance = self._simulate(w, a0 * self._v_max, a1 * self._w_max, a0, a1)
         collision = min_clearance < 0.0
@@ -260,21 +260,6 @@ class UnicycleNavEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         return w.observation(), reward, terminated, False, self._info(collision, success, min_clearance)
 
     # ------------------------------------------------------------------ step template
-    @staticmethod
-    def _normalised_action(action: Any) -> tuple[float, float]:
-        """Validate and clip an action without touching the state."""
-        if not (isinstance(action, np.ndarray) and action.shape == (2,) and action.dtype.kind == "f"):
-            try:
-                action = np.asarray(action, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"action must be 2 numbers, got {action!r}") from exc
-            if action.shape != (2,):
-                raise ValueError(f"action must have shape (2,), got {action.shape}")
-        a0, a1 = action.tolist()
-        if not (math.isfinite(a0) and math.isfinite(a1)):
-            raise ValueError(f"action must be finite, got {[a0, a1]}")
-        return min(1.0, max(-1.0, a0)), min(1.0, max(-1.0, a1))
-
     def _simulate(self, w: World, v: float, omega: float, a0: float, a1: float) -> float:
         """Advance robot and obstacles by dt; return the smallest clearance during the step [m]."""
         dt, lookahead = self._dt, self._l
