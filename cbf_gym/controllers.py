@@ -6,6 +6,7 @@ same fields as the environment's ``safety_state()``), so they work inside and ou
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,9 +21,11 @@ from cbf_gym.certificates import (
 )
 from cbf_gym.params import BARRIER_KINDS, Params
 from cbf_gym.qp import QPAssembler, QPProblem
-from cbf_gym.solvers import QPResult, QPSolver, make_solver
+from cbf_gym.solvers import QPResult, QPSolver, SolveStatus, make_solver
 
 __all__ = ["CLFCBFQP", "Walls", "brake_action"]
+
+_SHORTCUT_MARGIN = 1e-6  # [row units] a proposal this close to a barrier goes through the solver (active row)
 
 
 @dataclass(frozen=True)
@@ -68,6 +71,9 @@ class CLFCBFQP:
         margin: Extra clearance added to every safe radius and to the robot radius for walls [m].
         max_barriers: Barrier rows reserved (default ``params.solver.max_barriers``).
         solver: A back end; default built from ``params.solver``.
+        shortcut: Without the CLF row, return ``u_ref`` itself, without a solver call, when it already
+            satisfies every CBF row and the box: it is then the exact minimiser of
+            (u − u_ref)ᵀQ(u − u_ref). The safety filter turns this on; ``last_problem`` is then ``None``.
 
     Example:
         >>> import numpy as np
@@ -86,6 +92,7 @@ class CLFCBFQP:
         margin: float = 0.0,
         max_barriers: int | None = None,
         solver: QPSolver | None = None,
+        shortcut: bool = False,
     ) -> None:
         self.params = params if params is not None else Params()
         if barrier not in BARRIER_KINDS:
@@ -109,6 +116,7 @@ class CLFCBFQP:
             self._u_lo = np.array([c.hocbf_speed, -r.omega_max])
             self._u_hi = np.array([c.hocbf_speed, r.omega_max])
         self.last_problem: QPProblem | None = None
+        self.shortcut = bool(shortcut) and not self.use_clf
 
     @property
     def max_barriers(self) -> int:
@@ -178,13 +186,34 @@ class CLFCBFQP:
                 "raise SolverParams.max_barriers"
             )
         terms = self.barriers(state, positions, velocities, radii, walls)
+        u_ref = np.asarray(u_ref, dtype=np.float64)
+        if self.shortcut:
+            result = self._already_safe(terms, u_ref)
+            if result is not None:
+                self.last_problem = None
+                return result
         clf = None
         if self.use_clf:
             clf = self.clf.evaluate(state, np.asarray(goal, dtype=np.float64))
-        u_ref = np.asarray(u_ref, dtype=np.float64)
         problem = self.assembler.assemble(
             u_ref, clf, terms, self.params.controller.alpha, self._u_lo, self._u_hi,
             gamma=self.params.controller.gamma,
         )
         self.last_problem = problem
         return self.solver.solve(problem)
+
+    def _already_safe(self, terms: BarrierTerms, u_ref: NDArray[np.float64]) -> QPResult | None:
+        """``u_ref`` as the exact answer if it satisfies every barrier row and the box, else ``None``."""
+        t0 = time.perf_counter()
+        if not (np.all(u_ref >= self._u_lo) and np.all(u_ref <= self._u_hi)):
+            return None
+        a, b = terms.constraint(self.params.controller.alpha)
+        slack = a @ u_ref - b
+        norm = np.sqrt(np.einsum("ij,ij->i", a, a))
+        np.maximum(norm, 1e-12, out=norm)
+        slack /= norm  # in the units of the normalised QP rows
+        if slack.size and slack.min() < _SHORTCUT_MARGIN:
+            return None
+        return QPResult(u=u_ref.copy(), delta=0.0, status=SolveStatus.SOLVED, active=(), h=terms.h, iterations=0,
+                        solve_time=time.perf_counter() - t0, objective=0.0, violation=0.0)
+

@@ -206,7 +206,7 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
 
     def _build_controller(self, max_barriers: int) -> CLFCBFQP:
         return CLFCBFQP(self.params, barrier=self.barrier, clf=self.use_clf, margin=self.margin,
-                        max_barriers=max_barriers)
+                        max_barriers=max_barriers, shortcut=True)
 
     def _ensure_capacity(self, n_barriers: int) -> None:
         """Grow the QP layout (a new solver, set up once more) if a scene has more barriers than rows."""

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from cbf_gym._motion_kernels import AT_EVENT
 from cbf_gym.obstacles import (
     Bouncing,
     ConstantVelocity,
@@ -90,7 +91,8 @@ DT_REF = DT
 def sampled_bounce(p: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                    dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One sampled step of a bouncing centre: (end position, velocity held, nominal velocity after)."""
-    v = np.where(((v > 0) & (p >= hi)) | ((v < 0) & (p <= lo)), -v, v)  # on a wall, moving out
+    # On a wall (within the model's AT_EVENT tolerance) and moving out: reflect at once.
+    v = np.where(((v > 0) & (p >= hi - AT_EVENT)) | ((v < 0) & (p <= lo + AT_EVENT)), -v, v)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         t_wall = np.where(v > 0, (hi - p) / v, np.where(v < 0, (lo - p) / v, np.inf))
     t, speed = t_wall.min(), np.hypot(*v)

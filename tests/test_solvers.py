@@ -141,3 +141,22 @@ def test_osqp_solver_pickles_and_rebuilds():
 def test_make_solver():
     assert isinstance(make_solver(SolverParams(backend="daqp")), DAQPSolver)
     assert isinstance(make_solver(SolverParams(backend="osqp")), OSQPSolver)
+
+
+@settings(max_examples=150, deadline=None)
+@given(case=scene)
+def test_filter_shortcut_equals_the_full_qp(case):
+    """A proposal that already satisfies every row is returned without a solve; else the QP runs."""
+    if case["barrier"] == "hocbf":
+        return
+    obs = np.array(case["obstacles"]).reshape(-1, 5)
+    walls = Walls.box(-4, 4, -4, 4) if case["walls"] else None
+    args = (case["state"], (5.0, 4.0, 0.0), obs[:, :2], obs[:, 2:4], obs[:, 4], case["u_ref"], walls)
+    fast = CLFCBFQP(barrier=case["barrier"], clf=False, max_barriers=8, shortcut=True).solve(*args)
+    full_ctrl = CLFCBFQP(barrier=case["barrier"], clf=False, max_barriers=8)
+    full = full_ctrl.solve(*args)
+    assert fast.ok == full.ok
+    if full.ok:
+        np.testing.assert_allclose(fast.u, full.u, atol=1e-6)
+        if fast.iterations == 0 and fast.u.tolist() == list(case["u_ref"]):
+            assert full_ctrl.last_problem.violation(np.array([*case["u_ref"], 0.0])) <= 1e-9
