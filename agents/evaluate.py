@@ -244,6 +244,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "seed": args.seed, "backend": filt.params.solver.backend if filt else None,
         "on_infeasible": args.on_infeasible if filt else None,
         "margin_m": filt.margin if filt else None,
+        "sampled_data": filt.sampled_data if filt else None,
     }
     print(format_table(summary))
     if args.json:

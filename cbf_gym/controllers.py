@@ -6,6 +6,7 @@ same fields as the environment's ``safety_state()``), so they work inside and ou
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -71,6 +72,10 @@ class CLFCBFQP:
         margin: Extra clearance added to every safe radius and to the robot radius for walls [m].
         max_barriers: Barrier rows reserved (default ``params.solver.max_barriers``).
         solver: A back end; default built from ``params.solver``.
+        sampled_data: Tighten every CBF row for the held control (zero-order hold over Δt): the
+            condition becomes L_f h + L_g h·u + ∂h/∂t + αh ≥ ε_i with ε_i bounding the second-order
+            drift of h within a step (see :meth:`tightening`), so that h ≥ 0 at the start of a step
+            implies h ≥ 0 throughout it. The safety filter turns this on.
         shortcut: Without the CLF row, return ``u_ref`` itself, without a solver call, when it already
             satisfies every CBF row and the box: it is then the exact minimiser of
             (u − u_ref)ᵀQ(u − u_ref). The safety filter turns this on; ``last_problem`` is then ``None``.
@@ -93,6 +98,7 @@ class CLFCBFQP:
         max_barriers: int | None = None,
         solver: QPSolver | None = None,
         shortcut: bool = False,
+        sampled_data: bool = False,
     ) -> None:
         self.params = params if params is not None else Params()
         if barrier not in BARRIER_KINDS:
@@ -117,6 +123,14 @@ class CLFCBFQP:
             self._u_hi = np.array([c.hocbf_speed, r.omega_max])
         self.last_problem: QPProblem | None = None
         self.shortcut = bool(shortcut) and not self.use_clf
+        if sampled_data and barrier == "hocbf":
+            raise ValueError("sampled_data tightening is defined for the rear_axle and traditional barriers")
+        self.sampled_data = bool(sampled_data)
+        point = r.lookahead if barrier == "rear_axle" else 0.0
+        # Bounds on the controlled point's speed [m/s] and acceleration [m/s²] under a held (v, ω):
+        # ċ = v·e_θ + lω·e_θ⊥, c̈ = vω·e_θ⊥ − lω²·e_θ.
+        self._point_speed = math.hypot(r.v_max, point * r.omega_max)
+        self._point_accel = r.omega_max * self._point_speed
 
     @property
     def max_barriers(self) -> int:
@@ -147,9 +161,47 @@ class CLFCBFQP:
             return terms
         lookahead = r.lookahead if self.barrier == "rear_axle" else 0.0
         if walls is None:
-            return point_barriers(state, lookahead, positions, velocities, safe)
-        return point_barriers(state, lookahead, positions, velocities, safe, walls.normals, walls.offsets,
-                              r.radius + self.margin)
+            terms = point_barriers(state, lookahead, positions, velocities, safe)
+        else:
+            terms = point_barriers(state, lookahead, positions, velocities, safe, walls.normals, walls.offsets,
+                                   r.radius + self.margin)
+        if not self.sampled_data:
+            return terms
+        eps = self.tightening(terms.h, velocities, safe)
+        return BarrierTerms(h=terms.h, Lfh=terms.Lfh - eps, Lgh=terms.Lgh, dhdt=terms.dhdt)
+
+    def tightening(
+        self, h: NDArray[np.float64], velocities: NDArray[np.float64], safe_radii: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Per-row tightening ε_i of the sampled-data CBF condition.
+
+        With u held over Δt and obstacles at constant velocity, h(t₀ + τ) ≥ h₀ + ḣ₀τ − kτ², where
+        k = ‖Δ‖_max·a for a circle (h = ‖Δ‖² − r², ‖Δ‖_max = ‖Δ(t₀)‖ + (point speed + obstacle speed)·Δt)
+        and k = ½a for a wall (h linear in the point), a = ω_max·√(v_max² + l²ω_max²) bounding the
+        controlled point's acceleration. That lower bound is concave in τ, so it stays ≥ 0 on [0, Δt]
+        if it is at τ = Δt; with ḣ₀ ≥ −αh₀ + ε this holds for ε = max(0, k·Δt − h₀·(1/Δt − α)). Far from
+        the boundary ε is 0; at the boundary it asks the robot to move away just fast enough, and a
+        policy that keeps pushing settles about k·Δt² inside its barrier, never through it.
+
+        Args:
+            h: Barrier values h₀, obstacles first then walls.
+            velocities: Obstacle velocities (N, 2) [m/s].
+            safe_radii: Obstacle safe radii (N,) [m].
+
+        Returns:
+            ε per row [m²/s for circles, m/s for walls].
+        """
+        dt = self.params.sim.dt
+        alpha = self.params.controller.alpha
+        n = safe_radii.shape[0]
+        k = np.full(h.shape[0], 0.5 * self._point_accel)
+        if n:
+            dist = np.sqrt(np.maximum(h[:n] + safe_radii * safe_radii, 0.0))
+            reach = dist + (self._point_speed + np.hypot(velocities[:, 0], velocities[:, 1])) * dt
+            k[:n] = reach * self._point_accel
+        eps = k * dt - h * (1.0 / dt - alpha)
+        np.maximum(eps, 0.0, out=eps)
+        return eps
 
     def solve(
         self,

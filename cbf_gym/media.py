@@ -63,7 +63,7 @@ def record_rollout(
 
 def record_paper_dynamic(path: str | Path) -> int:
     """The paper's controller (CLF-CBF-QP, u_ref = the previous control) in the dynamic scenario."""
-    env = SafetyFilter(gym.make("cbf_gym/PaperDynamic-v0", render_mode="rgb_array"), clf=True, margin=0.0)
+    env = SafetyFilter(gym.make("cbf_gym/PaperDynamic-v0", render_mode="rgb_array"), clf=True, sampled_data=False)
     u_max = env.params.robot.u_max
 
     def previous_control(_: Any) -> NDArray[np.float32]:

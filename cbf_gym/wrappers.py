@@ -30,7 +30,7 @@ from cbf_gym.fallback import maximin_action
 from cbf_gym.params import Params, clipped_action
 from cbf_gym.solvers import QPResult
 
-__all__ = ["DEFAULT_SAMPLED_DATA_MARGIN", "InfeasibleQPError", "SafetyFilter", "SolveTimeStats", "sampled_data_margin"]
+__all__ = ["InfeasibleQPError", "SafetyFilter", "SolveTimeStats", "sampled_data_drift"]
 
 ON_INFEASIBLE = ("fallback", "brake", "raise")
 EPISODE_KEYS = (
@@ -41,25 +41,24 @@ EPISODE_KEYS = (
 )
 
 
-def sampled_data_margin(params: Params) -> float:
-    """Radius margin that covers the within-step drift of a held control [m].
+def sampled_data_drift(params: Params) -> float:
+    """Largest second-order drift of the robot centre over one held-control step [m].
 
     The QP enforces the continuous-time CBF condition at the start of each step; holding u for Δt
-    lets the body's centre drift from its first-order prediction by at most
-    ½(v_max·ω_max + l·ω_max²)·Δt² (the centre's acceleration bound times Δt²/2), ≈ 1.7 cm with the
-    paper's values. Add it to every safe radius.
+    lets the centre deviate from its first-order prediction by up to ½·a·Δt², a = ω_max·√(v_max² + l²ω_max²)
+    its acceleration bound (≈ 1.5 cm with the paper's values). A radius margin of that size covers one
+    step but not a policy that keeps pushing, step after step (the barrier then settles ≈ a·Δt/(2α)
+    inside it); the filter therefore tightens each CBF condition by a rate instead (see
+    :meth:`cbf_gym.CLFCBFQP.tightening`), which keeps h ≥ 0 through every step.
 
     Args:
         params: Robot bounds and time step.
 
     Returns:
-        The margin [m].
+        The drift bound [m].
     """
     r, dt = params.robot, params.sim.dt
-    return 0.5 * (r.v_max * r.omega_max + r.lookahead * r.omega_max**2) * dt**2
-
-
-DEFAULT_SAMPLED_DATA_MARGIN = sampled_data_margin(Params())
+    return 0.5 * r.omega_max * math.hypot(r.v_max, r.lookahead * r.omega_max) * dt**2
 
 
 class InfeasibleQPError(RuntimeError):
@@ -131,8 +130,10 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         barrier: CBF kind: ``"rear_axle"`` (the paper's) or ``"traditional"`` (Remark 2).
         clf: Add the paper's relaxed CLF row and effort term (the paper's controller).
         alpha: CBF gain α [1/s] (default: ``params.controller.alpha``).
-        margin: Extra safe-radius margin [m]; default :func:`sampled_data_margin`, which closes the
-            within-step gap of the held control.
+        margin: Extra safe-radius margin [m] (default 0).
+        sampled_data: Tighten every CBF row for the held control so that h ≥ 0 at a step's start
+            implies h ≥ 0 throughout the step (default ``True``; see
+            :meth:`cbf_gym.CLFCBFQP.tightening`). ``False`` gives the plain continuous-time CBF.
         backend: ``"daqp"`` or ``"osqp"`` (default: ``params.solver.backend``).
         params: Parameters; default: the env's (``env.unwrapped.params``) or the paper's.
         on_infeasible: ``"fallback"`` (maximin input, walls hard; never worse than braking),
@@ -158,7 +159,8 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         barrier: str = "rear_axle",
         clf: bool = False,
         alpha: float | None = None,
-        margin: float | None = None,
+        margin: float = 0.0,
+        sampled_data: bool = True,
         backend: str | None = None,
         params: Params | None = None,
         on_infeasible: str = "fallback",
@@ -166,7 +168,8 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         intervention_threshold: float | None = None,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
-            self, barrier=barrier, clf=clf, alpha=alpha, margin=margin, backend=backend, params=params,
+            self, barrier=barrier, clf=clf, alpha=alpha, margin=margin, sampled_data=sampled_data, backend=backend,
+            params=params,
             on_infeasible=on_infeasible, intervention_penalty=intervention_penalty,
             intervention_threshold=intervention_threshold,
         )
@@ -192,7 +195,8 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
             controller = controller.replace(intervention_threshold=intervention_threshold)
         solver = base.solver if backend is None else base.solver.replace(backend=backend)
         self.params = Params(robot=base.robot, controller=controller, sim=base.sim, solver=solver)
-        self.margin = sampled_data_margin(self.params) if margin is None else float(margin)
+        self.margin = float(margin)
+        self.sampled_data = bool(sampled_data)
         if not np.isfinite(self.margin) or self.margin < 0:
             raise ValueError(f"margin must be finite and >= 0, got {margin!r}")
         self.on_infeasible = on_infeasible
@@ -206,7 +210,7 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
 
     def _build_controller(self, max_barriers: int) -> CLFCBFQP:
         return CLFCBFQP(self.params, barrier=self.barrier, clf=self.use_clf, margin=self.margin,
-                        max_barriers=max_barriers, shortcut=True)
+                        max_barriers=max_barriers, shortcut=True, sampled_data=self.sampled_data)
 
     def _ensure_capacity(self, n_barriers: int) -> None:
         """Grow the QP layout (a new solver, set up once more) if a scene has more barriers than rows."""

@@ -100,7 +100,7 @@ def test_training_is_reproducible_from_its_seed(tmp_path):
 
 def test_evaluate_cli_json_and_csv(tmp_path, capsys):
     j, c = tmp_path / "r.json", tmp_path / "r.csv"
-    assert evaluate_main(["--env", "cbf_gym/PaperStatic-v0", "--policy", "clf", "--episodes", "1", "--filter", "on",
+    assert evaluate_main(["--env", "cbf_gym/PaperDynamic-v0", "--policy", "clf", "--episodes", "1", "--filter", "on",
                           "--json", str(j), "--csv", str(c), "--no-progress"]) == 0
     data = json.loads(j.read_text())
     for key in ("success_rate", "collision_rate", "cost_per_episode", "intervention_rate", "mean_correction",

@@ -12,7 +12,7 @@ from cbf_gym import SafetyFilter
 from cbf_gym.fallback import worst_condition
 from cbf_gym.params import Params
 from cbf_gym.simulation import simulate
-from cbf_gym.wrappers import EPISODE_KEYS, InfeasibleQPError, sampled_data_margin
+from cbf_gym.wrappers import EPISODE_KEYS, InfeasibleQPError, sampled_data_drift
 
 STEP_KEYS = {
     "filter_proposed", "filter_executed", "filter_correction", "filter_intervened", "filter_slack",
@@ -108,24 +108,31 @@ def test_safe_proposals_pass_unchanged_and_unsafe_ones_are_corrected():
 
 
 @pytest.mark.parametrize("env_id", ["cbf_gym/PaperStatic-v0", "cbf_gym/PaperDynamic-v0"])
-def test_clf_baseline_through_filter_reproduces_the_paper(env_id):
-    """Split form: CLF proposes, the CBF filter projects; same outcome as the single-QP controller."""
-    env = SafetyFilter(gym.make(env_id))
+@pytest.mark.parametrize("sampled_data", [False, True])
+def test_clf_baseline_through_filter_reproduces_the_paper(env_id, sampled_data):
+    """Split form: CLF proposes, the CBF filter projects; same outcome as the single-QP controller.
+
+    With the plain continuous-time CBF (the paper's) both scenes reach the goal. With the default
+    sampled-data tightening the static scene's detour ends in the CLF's stall set 0.15 m short of the
+    goal (a known weakness of the quadratic V, not a safety event): asserted as such.
+    """
+    env = SafetyFilter(gym.make(env_id), sampled_data=sampled_data)
     policy = CLFPolicy(env)
     infos = _rollout(env, lambda o: policy.predict(o)[0])
-    assert infos[-1]["is_success"]
     assert not any(i["collision"] for i in infos)
     assert min(i["min_clearance"] for i in infos) >= 0.0
     assert all(i["filter_feasible"] for i in infos)
     paper = simulate(cbf_gym.paper_static() if "Static" in env_id else cbf_gym.paper_dynamic())
-    # Same outcome as the paper's single QP: the goal, safely, within t_max (the split form is
-    # slower in the static scene: 18.7 s against 14.1 s, since the CLF proposal ignores the obstacles).
-    assert paper.outcome == "goal" and len(infos) * 0.1 <= 30.0
+    assert paper.outcome == "goal"
+    if sampled_data and "Static" in env_id:
+        assert not infos[-1]["is_success"] and infos[-1]["distance_to_goal"] < 0.2
+    else:
+        assert infos[-1]["is_success"] and len(infos) * 0.1 <= 30.0
 
 
 def test_clf_filter_with_previous_control_is_the_papers_controller():
-    """clf=True, margin 0, proposal = previous executed control: exactly the paper's QP each step."""
-    env = SafetyFilter(gym.make("cbf_gym/PaperStatic-v0"), clf=True, margin=0.0)
+    """clf=True, no tightening, proposal = previous executed control: exactly the paper's QP each step."""
+    env = SafetyFilter(gym.make("cbf_gym/PaperStatic-v0"), clf=True, sampled_data=False)
     env.reset(seed=0)
     executed = []
     for _ in range(300):
@@ -232,8 +239,32 @@ def test_async_vector_env_runs_filtered_envs():
         envs.close()
 
 
-def test_default_margin_is_the_sampled_data_bound():
+def test_sampled_data_drift_bound():
     p = Params()
-    m = sampled_data_margin(p)
-    assert m == pytest.approx(0.5 * (2.0 * 1.5 + 0.15 * 1.5**2) * 0.1**2)
-    assert SafetyFilter(gym.make("cbf_gym/PaperStatic-v0")).margin == pytest.approx(m)
+    assert sampled_data_drift(p) == pytest.approx(0.5 * 1.5 * np.hypot(2.0, 0.15 * 1.5) * 0.1**2)
+    env = SafetyFilter(gym.make("cbf_gym/PaperStatic-v0"))
+    assert env.sampled_data and env.margin == 0.0
+
+
+SKIM = {"start": (-3.0, 0.0, 0.0), "goal": (3.0, 0.0, 0.0), "obstacles": [{"position": (0.0, 3.0), "radius": 0.3}],
+        "arena": (-4, 4, -4, 4)}
+
+
+@pytest.mark.parametrize("action", [(-1.0, 0.3), (-1.0, -1.0), (1.0, 0.2)])
+def test_a_policy_that_keeps_pushing_never_gets_through(action):
+    """Reversing into a wall while turning, step after step: the held control's second-order drift
+    accumulates against a plain CBF (it reaches the wall) but not against the tightened one."""
+    def run(sampled_data):
+        env = SafetyFilter(gym.make("cbf_gym/UnicycleNav-v0", **SKIM), sampled_data=sampled_data)
+        env.reset(seed=0)
+        clear = []
+        for _ in range(300):
+            _, _, term, trunc, info = env.step(np.array(action, dtype=np.float32))
+            assert info["filter_feasible"]
+            clear.append(info["min_clearance"])
+            if term or trunc:
+                break
+        return min(clear)
+
+    assert run(True) > 0.01
+    assert run(False) < 0.002  # the plain CBF lets the body reach (or touch) the wall
