@@ -10,16 +10,13 @@ downgraded to :attr:`SolveStatus.INACCURATE`.
   method solves the KKT system of the optimal active set) and the fastest here; the default.
 * :class:`OSQPSolver` — OSQP 1.x, set up once on the fixed sparsity pattern, then only updated and
   warm-started; tight tolerances plus polishing make its answers exact to ~1e-9.
-* :class:`ReferenceSolver` — enumerates active sets of the 3-variable QP (tests only).
+* :class:`ReferenceSolver` — enumerates active sets of the 3-variable QP (tests only; in
+  :mod:`cbf_gym.reference`, re-exported here). The result types live in :mod:`cbf_gym.solver_base`.
 """
 
 from __future__ import annotations
 
-import enum
-import itertools
 import time
-from dataclasses import dataclass, field
-from typing import Protocol
 
 import daqp
 import numpy as np
@@ -29,6 +26,8 @@ from numpy.typing import NDArray
 
 from cbf_gym.params import SolverParams
 from cbf_gym.qp import QPProblem
+from cbf_gym.reference import ReferenceSolver
+from cbf_gym.solver_base import ACTIVE_TOL, NAN2, QPResult, QPSolver, SolveStatus, finish
 
 __all__ = [
     "DAQPSolver",
@@ -39,115 +38,6 @@ __all__ = [
     "SolveStatus",
     "make_solver",
 ]
-
-_ACTIVE_TOL = 1e-6  # [row units] a barrier row within this of its bound counts as active
-_NAN2 = np.array([np.nan, np.nan])
-_NAN2.setflags(write=False)
-
-
-class SolveStatus(str, enum.Enum):
-    """Our own solver status, independent of the back end."""
-
-    SOLVED = "solved"
-    INFEASIBLE = "infeasible"
-    MAX_ITER = "max_iter"
-    INACCURATE = "inaccurate"
-    FAILED = "failed"
-
-
-@dataclass(frozen=True)
-class QPResult:
-    """Outcome of one QP solve.
-
-    Attributes:
-        u: Optimal control (v [m/s], ω [rad/s]); NaN unless ``status`` is SOLVED.
-        delta: CLF slack δ (0 when the CLF row is disabled); NaN unless SOLVED.
-        status: Back-end-independent status.
-        active: Indices (into the barriers passed) of the active barrier rows.
-        h: Barrier values of the problem [m² for circles, m for walls].
-        iterations: Back-end iteration count.
-        solve_time: Wall time of the back-end call, update included [s].
-        objective: Optimal value of ½zᵀPz + qᵀz (NaN unless SOLVED).
-        violation: Largest constraint violation of the returned point [row units].
-    """
-
-    u: NDArray[np.float64]
-    delta: float
-    status: SolveStatus
-    active: tuple[int, ...]
-    h: NDArray[np.float64]
-    iterations: int
-    solve_time: float
-    objective: float = float("nan")
-    violation: float = float("nan")
-
-    @property
-    def ok(self) -> bool:
-        """True when the solve succeeded and ``u`` may be applied."""
-        return self.status is SolveStatus.SOLVED
-
-
-class QPSolver(Protocol):
-    """What every back end provides."""
-
-    name: str
-
-    def solve(self, problem: QPProblem) -> QPResult:
-        """Solve ``problem`` (its data may be overwritten afterwards)."""
-        ...
-
-    def reset(self) -> None:
-        """Forget warm-start information (for example at an episode start)."""
-        ...
-
-
-def _used_rows(problem: QPProblem) -> NDArray[np.intp]:
-    """Rows with at least one finite bound (the only ones that constrain z)."""
-    return np.flatnonzero(np.isfinite(problem.l) | np.isfinite(problem.u))
-
-
-def _finish(
-    problem: QPProblem,
-    z: NDArray[np.float64] | None,
-    status: SolveStatus,
-    iterations: int,
-    solve_time: float,
-    feasibility_tol: float,
-    objective: float | None = None,
-    used: NDArray[np.intp] | None = None,
-) -> QPResult:
-    """Validate a back end's answer and package it (a hot path: only the rows in use are checked)."""
-    h = problem.barrier_values
-    if status is SolveStatus.SOLVED and (z is None or not np.isfinite(z).all()):
-        status = SolveStatus.FAILED
-    if status is not SolveStatus.SOLVED or z is None:
-        return QPResult(_NAN2, float("nan"), status, (), h, iterations, solve_time)
-    if used is None:
-        used = _used_rows(problem)
-    Az = problem.A[used] @ z
-    lo, hi = problem.l[used], problem.u[used]
-    violation = max(0.0, float((lo - Az).max(initial=0.0)), float((Az - hi).max(initial=0.0)))
-    if violation > feasibility_tol:
-        return QPResult(_NAN2, float("nan"), SolveStatus.INACCURATE, (), h, iterations, solve_time,
-                        violation=violation)
-    first = problem.layout.barrier_rows.start
-    is_barrier = (used >= first) & (used < first + problem.n_barriers)
-    active = tuple((used[is_barrier & (Az - lo <= _ACTIVE_TOL)] - first).tolist())
-    # Clip the input to its box: removes round-off overshoot (≤ feasibility_tol) of iterative solvers.
-    box = problem.layout.box_rows
-    u_opt = np.minimum(np.maximum(z[:2], problem.l[box]), problem.u[box])
-    return QPResult(
-        u=u_opt,
-        delta=float(z[2]),
-        status=status,
-        active=active,
-        h=h,
-        iterations=iterations,
-        solve_time=solve_time,
-        objective=problem.objective(z) if objective is None else float(objective),
-        violation=violation,
-    )
-
 
 _ROW0 = np.zeros(1, dtype=np.intp)
 _DAQP_STATUS = {
@@ -211,14 +101,14 @@ class DAQPSolver:
         if status is not SolveStatus.SOLVED or not np.isfinite(z).all():
             if status is SolveStatus.SOLVED:
                 status = SolveStatus.FAILED
-            return QPResult(_NAN2, float("nan"), status, (), h, int(info["iterations"]), elapsed)
+            return QPResult(NAN2, float("nan"), status, (), h, int(info["iterations"]), elapsed)
         Gz = G @ z
         violation = max(0.0, float((lo[3:] - Gz).max(initial=0.0)), float((Gz - hi[3:]).max(initial=0.0)),
                         float((lo[:2] - z[:2]).max()), float((z[:2] - hi[:2]).max()))
         if violation > self.params.feasibility_tol:
-            return QPResult(_NAN2, float("nan"), SolveStatus.INACCURATE, (), h, int(info["iterations"]), elapsed,
+            return QPResult(NAN2, float("nan"), SolveStatus.INACCURATE, (), h, int(info["iterations"]), elapsed,
                             violation=violation)
-        is_active = Gz - lo[3:] <= _ACTIVE_TOL
+        is_active = Gz - lo[3:] <= ACTIVE_TOL
         if m and rows[0] == 0:
             is_active[0] = False
         active = tuple((rows[is_active] - 1).tolist())
@@ -376,63 +266,7 @@ class OSQPSolver:
         if status is not SolveStatus.SOLVED:
             # A failed solve leaves garbage (≈2e9) in the warm start: start the next one clean.
             self.reset()
-        return _finish(problem, z, status, int(res.info.iter), elapsed, self.params.feasibility_tol)
-
-
-@dataclass
-class ReferenceSolver:
-    """Exact solution by enumerating active sets of up to three rows (3 variables).
-
-    For a strictly convex QP the optimum solves the equality-constrained QP of its active set, and
-    every other feasible candidate costs at least as much, so the cheapest feasible candidate over
-    all active sets is the optimum. Exponential in the rows: for tests, not for control.
-
-    Attributes:
-        feasibility_tol: Tolerance for a candidate to count as feasible.
-    """
-
-    feasibility_tol: float = 1e-9
-    name: str = field(default="reference", init=False)
-
-    def reset(self) -> None:
-        """Stateless."""
-
-    def solve(self, problem: QPProblem) -> QPResult:
-        """Solve ``problem`` exactly (or report it infeasible)."""
-        t0 = time.perf_counter()
-        A, l, u, P, q = problem.A, problem.l, problem.u, problem.P, problem.q
-        bounds: list[tuple[int, float]] = []
-        for i in range(A.shape[0]):
-            for b in {l[i], u[i]}:
-                if np.isfinite(b):
-                    bounds.append((i, float(b)))
-        equal = [i for i in range(A.shape[0]) if np.isfinite(l[i]) and l[i] == u[i]]
-        best: NDArray[np.float64] | None = None
-        best_val = np.inf
-        for k in range(0, 4):
-            for combo in itertools.combinations(bounds, k):
-                idx = [c[0] for c in combo]
-                if len(set(idx)) < k or not set(equal) <= set(idx):
-                    continue
-                M = A[idx]
-                if k and np.linalg.matrix_rank(M) < k:
-                    continue
-                K = np.zeros((3 + k, 3 + k))
-                K[:3, :3] = P
-                K[:3, 3:] = M.T
-                K[3:, :3] = M
-                rhs = np.concatenate((-q, [c[1] for c in combo]))
-                try:
-                    sol = np.linalg.solve(K, rhs)
-                except np.linalg.LinAlgError:
-                    continue
-                z = sol[:3]
-                if problem.violation(z) <= self.feasibility_tol:
-                    val = problem.objective(z)
-                    if val < best_val - 1e-14:
-                        best, best_val = z, val
-        status = SolveStatus.SOLVED if best is not None else SolveStatus.INFEASIBLE
-        return _finish(problem, best, status, 0, time.perf_counter() - t0, 10 * self.feasibility_tol + 1e-9)
+        return finish(problem, z, status, int(res.info.iter), elapsed, self.params.feasibility_tol)
 
 
 def make_solver(params: SolverParams) -> QPSolver:
