@@ -255,6 +255,7 @@ def plot_learning_curves(
                 ax.plot(cols[x], _smooth(cols[key], window), label=label)
         ax.set_xlabel(x)
         ax.set_title(key.replace("_", " "))
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(0, 3))
         ax.grid(alpha=0.3)
     np.atleast_1d(axes)[0].legend(fontsize=7)
     return fig
