@@ -5,6 +5,8 @@
   keeps per-episode rows for the learning curves (written to ``<out>/episodes.csv``).
 * :class:`SeededEvalCallback` — evaluates the current policy every ``eval_freq`` steps on a fixed list
   of seeds through :func:`agents.evaluate.evaluate`, logs ``eval/*`` and keeps the best model.
+* :class:`PenaltyRampCallback` — a warm-up schedule for the filter's penalties: none at first, then a linear
+  ramp to their full weight, set on every training env through ``env_method``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["EPISODE_FIELDS", "SafetyMetricsCallback", "SeededEvalCallback"]
+__all__ = ["EPISODE_FIELDS", "PenaltyRampCallback", "SafetyMetricsCallback", "SeededEvalCallback", "ramp_scale"]
 
 EPISODE_FIELDS = (
     "timesteps", "episode", "return", "length", "success", "cost", "collisions",
@@ -160,3 +162,85 @@ class SeededEvalCallback(BaseCallback):
             self.best = score
             self.model.save(self.best_model_path)
         return summary
+
+
+def ramp_scale(progress: float, start: float, end: float) -> float:
+    """The warm-up factor in [0, 1] at training ``progress`` (fraction of the budget done).
+
+    0 before ``start``, 1 from ``end`` on, linear in between (a step at ``start`` when ``start == end``).
+
+    Example:
+        >>> [ramp_scale(p, 0.2, 0.6) for p in (0.0, 0.2, 0.4, 0.6, 1.0)]
+        [0.0, 0.0, 0.5, 1.0, 1.0]
+    """
+    if progress >= end:
+        return 1.0
+    if progress <= start:
+        return 0.0
+    return (progress - start) / (end - start)
+
+
+def check_ramp(start: float, end: float) -> None:
+    """``ValueError`` naming ``--penalty-ramp`` unless 0 <= start <= end <= 1."""
+    if not (0.0 <= start <= end <= 1.0):
+        raise ValueError(f"--penalty-ramp START END needs 0 <= START <= END <= 1 (fractions of --timesteps), "
+                         f"got {start} {end}")
+
+
+class PenaltyRampCallback(BaseCallback):
+    """Warm the filter's training penalties up: off until ``start``, linear to full weight at ``end``.
+
+    Why: a penalty on the filter's corrections from the first step teaches a fresh policy to stand still (it
+    cannot yet reach the goal, so avoiding the filter is all it can win); learning to reach first and to need
+    the filter less afterwards keeps both. Each penalty is set on every training env by
+    ``VecEnv.env_method("set_correction_penalty" | "set_intervention_penalty", weight)``, which reaches the
+    outermost wrapper holding it (:class:`~cbf_gym.wrappers.feedback.FilterFeedback`,
+    :class:`~cbf_gym.SafetyFilter`, or their vector forms), whenever the weight changes by more than 0.1 % of
+    its full value; logged as ``train/correction_penalty`` and ``train/intervention_penalty``.
+
+    Args:
+        correction_penalty: Full k of the correction penalty (0: not scheduled).
+        intervention_penalty: Full indicator penalty per intervened step (0: not scheduled).
+        start: Fraction of the training budget before which both penalties are 0.
+        end: Fraction from which both are at full weight.
+        verbose: SB3 verbosity.
+
+    Raises:
+        ValueError: For negative penalties or not 0 <= start <= end <= 1.
+    """
+
+    def __init__(self, correction_penalty: float = 0.0, intervention_penalty: float = 0.0,
+                 start: float = 0.25, end: float = 0.5, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        check_ramp(start, end)
+        for name, value in (("correction_penalty", correction_penalty),
+                            ("intervention_penalty", intervention_penalty)):
+            if not value >= 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
+        self.full = {"correction_penalty": float(correction_penalty),
+                     "intervention_penalty": float(intervention_penalty)}
+        self.start, self.end = float(start), float(end)
+        self.current: dict[str, float] = {}
+        self._budget = 1
+
+    def _on_training_start(self) -> None:
+        self._budget = max(int(getattr(self.model, "_total_timesteps", 0)) or 1, 1)
+        self.current = {}
+        self._apply()
+
+    def _apply(self) -> None:
+        scale = ramp_scale(self.num_timesteps / self._budget, self.start, self.end)
+        for name, full in self.full.items():
+            if not full:
+                continue
+            value = full * scale
+            if name in self.current and abs(value - self.current[name]) <= 1e-3 * full:
+                continue
+            self.training_env.env_method(f"set_{name}", value)
+            self.current[name] = value
+        for name, value in self.current.items():
+            self.logger.record(f"train/{name}", value)
+
+    def _on_step(self) -> bool:
+        self._apply()
+        return True

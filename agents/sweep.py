@@ -78,6 +78,8 @@ def describe_signals(kw: dict[str, Any]) -> str:
         parts.append(f"indicator(p={kw['intervention_penalty']})")
     if kw.get("correction_penalty"):
         parts.append(f"correction(k={kw['correction_penalty']})")
+    if kw.get("penalty_ramp"):
+        parts.append("ramp({:g}-{:g})".format(*kw["penalty_ramp"]))
     if kw.get("observe_filter"):
         parts.append("observe")
     if kw.get("store_executed"):
@@ -116,9 +118,9 @@ def grid_trials(base: dict[str, Any], axes: dict[str, Sequence[Any]]) -> tuple[l
     return trials, skipped
 
 
-_SIGNALS = ("intervention_penalty", "correction_penalty", "observe_filter", "store_executed")
+_SIGNALS = ("intervention_penalty", "correction_penalty", "penalty_ramp", "observe_filter", "store_executed")
 _CHECKED = ("algo", "filtered", "timesteps", "n_envs", "intervention_penalty", "correction_penalty",
-            "observe_filter", "store_executed", "horizon")
+            "observe_filter", "store_executed", "horizon", "penalty_ramp")
 
 
 try:  # ray is the optional `cluster` extra; without it this module imports but cannot run a sweep

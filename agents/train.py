@@ -5,14 +5,16 @@ Usage::
     python -m agents.train --algo ppo|sac|td3 --env cbf_gym/UnicycleNav-v0 --filter on|off \
         --timesteps 100000 --seed 0 --out runs/ppo_filter_s0 [--env-kwargs level=1 max_speed=0.25] \
         [--intervention-penalty 0.1] [--correction-penalty 0.1] [--observe-filter] [--store-executed] \
-        [--horizon 3.0] [--n-envs 1] [--subproc | --vectorized] [--set learning_rate=1e-4 --set n_steps=512]
+        [--horizon 3.0] [--penalty-ramp 0.25 0.5] [--n-envs 1] [--subproc | --vectorized] \
+        [--set learning_rate=1e-4 --set n_steps=512]
 
 Training signals (all off by default): ``--intervention-penalty p`` subtracts p on every intervened step (the
 filter's indicator penalty); ``--correction-penalty k`` subtracts k·‖u_exec − u_prop‖ (physical units);
 ``--observe-filter`` appends the previous step's filtering to the observation; ``--store-executed`` (SAC/TD3)
 stores the executed action in the replay buffer (:class:`agents.buffers.ExecutedActionReplayBuffer`).
 ``--horizon T`` passes ``horizon=T`` [s] to the filter (its horizon layer; 0: the one-step filter; default: the
-filter's own default).
+filter's own default). ``--penalty-ramp START END`` warms the penalties up: 0 before START, linear to full weight
+at END (fractions of ``--timesteps``), so the policy learns to reach the goal before it learns to avoid the filter.
 
 Writes into ``--out``: ``config.yaml`` (everything resolved), ``model.zip`` (final), ``best_model.zip``
 (best on the fixed evaluation seeds), ``checkpoints/``, ``monitor/`` (SB3 Monitor CSVs with the
@@ -109,6 +111,7 @@ def check_options(
     observe_filter: bool = False,
     store_executed: bool = False,
     horizon: float | None = None,
+    penalty_ramp: Sequence[float] | None = None,
 ) -> None:
     """Raise ``ValueError`` naming the flag for options :func:`train` rejects (cheap: builds nothing)."""
     if algo not in ALGOS:
@@ -130,6 +133,14 @@ def check_options(
         raise ValueError(f"--store-executed is for the off-policy algorithms (sac, td3), not {algo}")
     if horizon is not None and not horizon >= 0:
         raise ValueError(f"--horizon must be >= 0 [s] (0: the one-step filter), got {horizon}")
+    if penalty_ramp is not None:
+        from agents.callbacks import check_ramp
+
+        if len(penalty_ramp) != 2:
+            raise ValueError(f"--penalty-ramp takes START END, got {list(penalty_ramp)}")
+        check_ramp(*(float(v) for v in penalty_ramp))
+        if not (intervention_penalty or correction_penalty):
+            raise ValueError("--penalty-ramp needs a penalty to ramp (--correction-penalty or --intervention-penalty)")
 
 
 def _vector_env(env_id: str, n_envs: int, seed: int, filtered: bool, filter_kwargs: dict[str, Any] | None,
@@ -184,6 +195,7 @@ def train(
     store_executed: bool = False,
     horizon: float | None = None,
     vectorized: bool = False,
+    penalty_ramp: Sequence[float] | None = None,
 ) -> dict[str, Any]:
     """Train one agent; see the module docstring for what lands in ``out``.
 
@@ -213,6 +225,9 @@ def train(
         vectorized: Train on the native batched env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``
             with :class:`cbf_gym.VectorSafetyFilter`, through :class:`cbf_gym.sb3.VecEnvAdapter`) instead of
             ``n_envs`` single envs; ``subproc`` does not apply. Evaluation uses the single env either way.
+        penalty_ramp: ``(start, end)`` fractions of ``timesteps``: both penalties are 0 before ``start`` and rise
+            linearly to their full weight at ``end`` (:class:`agents.callbacks.PenaltyRampCallback`); ``None``: full
+            weight from the first step.
 
     Returns:
         The run summary (also written to ``out/summary.json``).
@@ -227,11 +242,11 @@ def train(
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from agents.callbacks import SafetyMetricsCallback, SeededEvalCallback
+    from agents.callbacks import PenaltyRampCallback, SafetyMetricsCallback, SeededEvalCallback
     from agents.evaluate import evaluate, summarise
 
     check_options(algo, filtered, timesteps, n_envs, intervention_penalty, correction_penalty, observe_filter,
-                  store_executed, horizon)
+                  store_executed, horizon, penalty_ramp)
     validate_env_id(env_id)
     hp = load_hyperparameters(algo, overrides)
     filter_kwargs: dict[str, Any] | None = None
@@ -248,6 +263,7 @@ def train(
         algo=algo, env=env_id, filter=filtered, timesteps=timesteps, seed=seed,
         intervention_penalty=intervention_penalty, correction_penalty=correction_penalty,
         observe_filter=observe_filter, store_executed=store_executed, horizon=horizon,
+        penalty_ramp=None if penalty_ramp is None else [float(v) for v in penalty_ramp],
         n_envs=n_envs, subproc=subproc, vectorized=vectorized, threads=threads,
         eval_freq=eval_freq, eval_episodes=eval_episodes, eval_seed=eval_seed,
         env_kwargs={k: _plain(v) for k, v in (env_kwargs or {}).items()},
@@ -278,8 +294,11 @@ def train(
     evaluator = SeededEvalCallback(eval_env, eval_seed, eval_episodes, max(eval_freq // n_envs, 1),
                                    out / "best_model.zip")
     checkpoints = CheckpointCallback(max(checkpoint_freq // n_envs, 1), str(out / "checkpoints"), name_prefix=algo)
+    callbacks = [safety, evaluator, checkpoints]
+    if penalty_ramp is not None:
+        callbacks.append(PenaltyRampCallback(correction_penalty, intervention_penalty, *penalty_ramp))
     t0 = time.perf_counter()
-    model.learn(total_timesteps=timesteps, callback=CallbackList([safety, evaluator, checkpoints]),
+    model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks),
                 progress_bar=progress)
     wall = time.perf_counter() - t0
     model.save(out / "model.zip")
@@ -313,6 +332,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--intervention-penalty", type=float, default=0.0, help="per intervened step (filter on)")
     parser.add_argument("--correction-penalty", type=float, default=0.0,
                         help="k in r - k*|u_exec - u_prop|, physical units (filter on)")
+    parser.add_argument("--penalty-ramp", type=float, nargs=2, default=None, metavar=("START", "END"),
+                        help="warm-up: penalties 0 before START, full from END (fractions of --timesteps)")
     parser.add_argument("--observe-filter", action="store_true", help="append what the filter did to the obs")
     parser.add_argument("--store-executed", action="store_true", help="SAC/TD3: store the executed action")
     parser.add_argument("--horizon", type=float, default=None,
@@ -341,7 +362,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             eval_seed=args.eval_seed, checkpoint_freq=args.checkpoint_freq, threads=args.threads,
             progress=not args.no_progress, env_kwargs=env_kwargs, correction_penalty=args.correction_penalty,
             observe_filter=args.observe_filter, store_executed=args.store_executed, horizon=args.horizon,
-            vectorized=args.vectorized,
+            vectorized=args.vectorized, penalty_ramp=args.penalty_ramp,
         )
     except ValueError as exc:
         parser.exit(2, f"error: {exc}\n")

@@ -224,6 +224,15 @@ class FilterFeedback(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructo
         if self.observe_filter:
             self.observation_space = feedback_space(env.observation_space)
 
+    def set_correction_penalty(self, correction_penalty: float) -> None:
+        """Change k of the correction penalty from the next step on (a schedule, e.g. a warm-up ramp).
+
+        Raises:
+            TypeError: If ``correction_penalty`` is not a number.
+            ValueError: If it is negative or not finite (``k`` is left unchanged).
+        """
+        self.correction_penalty = nonnegative(correction_penalty, "correction_penalty")
+
     def _observe(self, obs: Any, features: NDArray[np.float32]) -> Any:
         if not self.observe_filter:
             return obs
@@ -280,6 +289,15 @@ class VectorFilterFeedback(gym.vector.VectorWrapper):
         if self.observe_filter:
             self.single_observation_space = feedback_space(env.single_observation_space)
             self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+
+    def set_correction_penalty(self, correction_penalty: float) -> None:
+        """Change k of the correction penalty from the next step on (a schedule, e.g. a warm-up ramp).
+
+        Raises:
+            TypeError: If ``correction_penalty`` is not a number.
+            ValueError: If it is negative or not finite (``k`` is left unchanged).
+        """
+        self.correction_penalty = nonnegative(correction_penalty, "correction_penalty")
 
     def _observe(self, obs: Any, features: NDArray[np.float32]) -> Any:
         if not self.observe_filter:

@@ -388,6 +388,14 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
             info.update(self.episode_statistics())
         return obs, reward, terminated, truncated, info
 
+    def set_intervention_penalty(self, intervention_penalty: float) -> None:
+        """Change the indicator penalty from the next step on (a schedule); ``ValueError`` if < 0 or not finite."""
+        self.intervention_penalty = nonnegative(intervention_penalty, "intervention_penalty")
+
+    def set_correction_penalty(self, correction_penalty: float) -> None:
+        """Change k of the correction penalty from the next step on; ``ValueError`` if < 0 or not finite."""
+        self.correction_penalty = nonnegative(correction_penalty, "correction_penalty")
+
     def episode_statistics(self) -> dict[str, float]:
         """The ``filter_episode_*`` totals of the current episode so far."""
         n = max(self._steps, 1)
