@@ -26,6 +26,7 @@ from typing import Any
 import yaml
 
 from agents.experiment import _curve, _evaluate, report, write_results
+from agents.residual import residual_kwargs
 from agents.sweep import describe_signals
 
 __all__ = ["collect", "main", "record_from_run"]
@@ -71,7 +72,8 @@ def record_from_run(run_dir: Path, eval_episodes: int = 100, eval_seed: int = 50
         for filtered in (True, False):
             record["eval"][f"L{level}/{'on' if filtered else 'off'}"] = _evaluate(
                 config["env"], str(run_dir / "model.zip"), filtered, eval_episodes, eval_seed,
-                {**env_kwargs, "level": level}, bool(config.get("observe_filter")), filter_kwargs or None)
+                {**env_kwargs, "level": level}, bool(config.get("observe_filter")), filter_kwargs or None,
+                residual_kwargs(config))
     record["eval_protocol"] = {"episodes": eval_episodes, "seed": eval_seed, "levels": list(eval_levels)}
     return record
 

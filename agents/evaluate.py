@@ -4,7 +4,7 @@ Usage::
 
     python -m agents.evaluate --env cbf_gym/UnicycleNav-v0 --policy clf|clf-paper|random|zero|PATH.zip \
         --episodes 100 --filter on|off --seed 0 [--env-kwargs level=2 max_speed=0.25] [--observe-filter] \
-        [--json out.json] [--csv out.csv]
+        [--residual clf [--residual-scale 0.5]] [--json out.json] [--csv out.csv]
 
 A model trained with ``--observe-filter`` is recognised by its observation size and gets the filter feedback
 entries automatically (constant "no filtering" entries with ``--filter off``).
@@ -222,6 +222,18 @@ def _wants_feedback(policy: Any, env: gym.Env[Any, Any]) -> bool:
     return bool(shape and base and len(shape) == 1 and shape[0] == base[0] + FEEDBACK_SIZE)
 
 
+def check_observation_size(policy: Any, env: gym.Env[Any, Any]) -> None:
+    """``ValueError`` when an SB3 model expects another observation size than ``env`` gives (say which flag)."""
+    space = getattr(policy, "observation_space", None)
+    want, have = getattr(space, "shape", None), env.observation_space.shape
+    if want is None or want == have:
+        return
+    gap = want[0] - have[0] if len(want) == len(have) == 1 else None
+    hint = (" (a model trained with --residual needs --residual here)" if gap in (2, 2 + FEEDBACK_SIZE)
+            else " (was it trained without --residual? then drop it)" if gap in (-2, FEEDBACK_SIZE - 2) else "")
+    raise ValueError(f"the model expects observations of shape {want}, the env gives {have}{hint}")
+
+
 def format_table(summary: dict[str, Any]) -> str:
     """A two-column text table of the metrics."""
     lines = [f"{'metric':<26} value", "-" * 40]
@@ -244,6 +256,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--level", type=int, default=None, help="alias of --env-kwargs level=N")
     parser.add_argument("--observe-filter", action="store_true",
                         help="append the filter feedback to the observation (auto-detected for SB3 models)")
+    parser.add_argument("--residual", choices=("clf", "clf-paper"), default=None,
+                        help="the policy is a residual on this controller (a model trained with --residual)")
+    parser.add_argument("--residual-scale", type=float, default=0.5, help="its scale, as in training")
     parser.add_argument("--backend", choices=("daqp", "osqp"), default=None, help="filter QP back end")
     parser.add_argument("--on-infeasible", choices=("fallback", "brake", "raise"), default="fallback")
     parser.add_argument("--json", type=Path, default=None, help="write the summary as JSON")
@@ -256,7 +271,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         validate_env_id(args.env)
         env_kwargs = merge_level(parse_env_kwargs(args.env_kwargs), args.level)
         filter_kwargs = {"backend": args.backend, "on_infeasible": args.on_infeasible}
-        env_args = {"filtered": args.filter == "on", "filter_kwargs": filter_kwargs, "env_kwargs": env_kwargs}
+        residual = None if args.residual is None else {"base": args.residual, "scale": args.residual_scale}
+        env_args = {"filtered": args.filter == "on", "filter_kwargs": filter_kwargs, "env_kwargs": env_kwargs,
+                    "residual": residual}
         observe = args.observe_filter
         env = make_env(args.env, feedback_kwargs={"observe_filter": observe}, **env_args)
         policy = load_policy(args.policy, env, seed=args.seed)
@@ -264,6 +281,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             observe = True
             env.close()
             env = make_env(args.env, feedback_kwargs={"observe_filter": True}, **env_args)
+        check_observation_size(policy, env)
     except (ValueError, TypeError) as exc:
         parser.exit(2, f"error: {exc}\n")
     records = evaluate(env, policy, args.episodes, seed=args.seed, progress=not args.no_progress)
@@ -273,7 +291,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "env": args.env, "policy": args.policy, "episodes": args.episodes, "filter": args.filter,
         "seed": args.seed, "env_kwargs": env_kwargs, "observe_filter": observe,
         "backend": filt.params.solver.backend if filt else None,
-        "on_infeasible": args.on_infeasible if filt else None,
+        "on_infeasible": args.on_infeasible if filt else None, "residual": residual,
         "margin_m": filt.margin if filt else None,
         "sampled_data": filt.sampled_data if filt else None,
     }

@@ -31,6 +31,7 @@ import numpy as np
 
 from agents.evaluate import evaluate, load_policy, summarise
 from agents.factory import make_env, parse_env_kwargs, validate_env_id, validate_filter_kwargs
+from agents.residual import residual_kwargs
 from agents.train import ALGOS, train
 
 __all__ = ["FILTERS", "VARIANTS", "build_trials", "main", "report", "run_experiment", "run_trial", "write_results"]
@@ -110,9 +111,10 @@ def build_trials(
 
 
 def _evaluate(env_id: str, policy_spec: str, filtered: bool, episodes: int, seed: int, env_kwargs: dict[str, Any],
-              observe: bool, filter_kwargs: dict[str, Any] | None) -> dict[str, Any]:
+              observe: bool, filter_kwargs: dict[str, Any] | None,
+              residual: dict[str, Any] | None = None) -> dict[str, Any]:
     env = make_env(env_id, filtered=filtered, env_kwargs=env_kwargs, filter_kwargs=filter_kwargs if filtered else None,
-                   feedback_kwargs={"observe_filter": observe})
+                   feedback_kwargs={"observe_filter": observe}, residual=residual)
     policy = load_policy(policy_spec, env, seed=seed)
     stats = summarise(evaluate(env, policy, episodes, seed=seed, progress=False))
     env.close()
@@ -149,6 +151,7 @@ def run_trial(trial: dict[str, Any], out: Path, eval_episodes: int = 100, eval_s
         summary = train(**kw, out=run_dir)
         env_id, env_kwargs = kw["env_id"], dict(kw.get("env_kwargs") or {})
         policy, observe = str(run_dir / "model.zip"), bool(kw.get("observe_filter", False))
+        residual = residual_kwargs(kw)
         # the filter the model was trained with; a model trained without one is evaluated through the one-step filter
         filter_kwargs = {"horizon": kw["horizon"] if kw.get("horizon") is not None else 0.0}
         record.update({k: summary[k] for k in ("train_steps", "train_episodes", "train_collisions",
@@ -160,12 +163,13 @@ def run_trial(trial: dict[str, Any], out: Path, eval_episodes: int = 100, eval_s
             record["buffer_actions_replaced"] = summary["buffer_actions_replaced"]
     else:
         env_id, env_kwargs, policy, observe = trial["env_id"], dict(trial["env_kwargs"]), trial["policy"], False
+        residual = None
         filter_kwargs = {"horizon": float(trial.get("horizon", 0.0))}
     for level in eval_levels:
         for filtered in (True, False):
             record["eval"][f"L{level}/{'on' if filtered else 'off'}"] = _evaluate(
                 env_id, policy, filtered, eval_episodes, eval_seed, {**env_kwargs, "level": level}, observe,
-                filter_kwargs)
+                filter_kwargs, residual)
     record["eval_protocol"] = {"episodes": eval_episodes, "seed": eval_seed, "levels": list(eval_levels)}
     (out / "records").mkdir(parents=True, exist_ok=True)
     (out / "records" / f"{trial['name']}.json").write_text(json.dumps(record, indent=1, default=str) + "\n")

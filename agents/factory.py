@@ -1,4 +1,4 @@
-"""Environment factory shared by training and evaluation: env → SafetyFilter → FilterFeedback → EpisodeCost → Monitor.
+"""Env factory (training, evaluation): env → SafetyFilter → FilterFeedback → [ResidualAction] → EpisodeCost → Monitor.
 
 The order matters: the filter must see the policy's raw proposal (so it sits right on the env),
 :class:`~cbf_gym.wrappers.feedback.FilterFeedback` reads the filter's per-step info (so it sits right on the
@@ -162,6 +162,7 @@ def make_env(
     feedback_kwargs: dict[str, Any] | None = None,
     monitor: bool = False,
     monitor_file: str | None = None,
+    residual: dict[str, Any] | None = None,
 ) -> gym.Env[Any, Any]:
     """Build one env in the right order.
 
@@ -175,6 +176,8 @@ def make_env(
             feedback entries stay constant, so a filter-observing policy can be evaluated without its filter.
         monitor: Add SB3's ``Monitor`` with :data:`MONITOR_KEYS` (needs the ``rl`` extra).
         monitor_file: Monitor CSV path prefix (``None``: in memory only).
+        residual: Keyword arguments of :class:`agents.residual.ResidualAction` (``base``, ``scale``): the learner
+            acts as a residual on a nominal controller, above the filter and its feedback (``None``: off).
 
     Returns:
         The wrapped env.
@@ -197,6 +200,10 @@ def make_env(
     fb = {k: v for k, v in (feedback_kwargs or {}).items() if v}
     if fb:
         env = FilterFeedback(env, require_filter=filtered, **fb)
+    if residual is not None:
+        from agents.residual import ResidualAction
+
+        env = ResidualAction(env, **residual)
     env = EpisodeCost(env)
     if monitor:
         from stable_baselines3.common.monitor import Monitor

@@ -74,6 +74,8 @@ def describe_signals(kw: dict[str, Any]) -> str:
         'indicator(p=0.1)+observe'
     """
     parts = []
+    if kw.get("residual"):
+        parts.append(f"residual({kw['residual']},{float(kw.get('residual_scale') or 0.5):g})")
     if kw.get("intervention_penalty"):
         parts.append(f"indicator(p={kw['intervention_penalty']})")
     if kw.get("correction_penalty"):
@@ -118,7 +120,8 @@ def grid_trials(base: dict[str, Any], axes: dict[str, Sequence[Any]]) -> tuple[l
     return trials, skipped
 
 
-_SIGNALS = ("intervention_penalty", "correction_penalty", "penalty_ramp", "observe_filter", "store_executed")
+_SIGNALS = ("intervention_penalty", "correction_penalty", "penalty_ramp", "observe_filter", "store_executed",
+            "residual", "residual_scale")
 _CHECKED = ("algo", "filtered", "timesteps", "n_envs", "intervention_penalty", "correction_penalty",
             "observe_filter", "store_executed", "horizon", "penalty_ramp")
 

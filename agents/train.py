@@ -15,6 +15,8 @@ stores the executed action in the replay buffer (:class:`agents.buffers.Executed
 ``--horizon T`` passes ``horizon=T`` [s] to the filter (its horizon layer; 0: the one-step filter; default: the
 filter's own default). ``--penalty-ramp START END`` warms the penalties up: 0 before START, linear to full weight
 at END (fractions of ``--timesteps``), so the policy learns to reach the goal before it learns to avoid the filter.
+``--residual clf`` learns a residual on the nominal NavigationPolicy (:mod:`agents.residual`); evaluate such a
+model with ``agents.evaluate --residual clf``.
 
 Writes into ``--out``: ``config.yaml`` (everything resolved), ``model.zip`` (final), ``best_model.zip``
 (best on the fixed evaluation seeds), ``checkpoints/``, ``monitor/`` (SB3 Monitor CSVs with the
@@ -196,6 +198,8 @@ def train(
     horizon: float | None = None,
     vectorized: bool = False,
     penalty_ramp: Sequence[float] | None = None,
+    residual: str | None = None,
+    residual_scale: float = 0.5,
 ) -> dict[str, Any]:
     """Train one agent; see the module docstring for what lands in ``out``.
 
@@ -228,6 +232,10 @@ def train(
         penalty_ramp: ``(start, end)`` fractions of ``timesteps``: both penalties are 0 before ``start`` and rise
             linearly to their full weight at ``end`` (:class:`agents.callbacks.PenaltyRampCallback`); ``None``: full
             weight from the first step.
+        residual: Learn a residual on this nominal controller (``"clf"`` or ``"clf-paper"``,
+            :class:`agents.residual.ResidualAction`) instead of the whole action; ``None``: off. Not with
+            ``vectorized``.
+        residual_scale: The residual's largest magnitude per component [normalised action units].
 
     Returns:
         The run summary (also written to ``out/summary.json``).
@@ -248,6 +256,15 @@ def train(
     check_options(algo, filtered, timesteps, n_envs, intervention_penalty, correction_penalty, observe_filter,
                   store_executed, horizon, penalty_ramp)
     validate_env_id(env_id)
+    if residual is not None:
+        from agents.residual import BASES
+
+        if residual not in BASES:
+            raise ValueError(f"--residual must be one of {BASES}, got {residual!r}")
+        if not residual_scale > 0:
+            raise ValueError(f"--residual-scale must be > 0, got {residual_scale}")
+        if vectorized:
+            raise ValueError("--residual runs its controller per env: not with --vectorized")
     hp = load_hyperparameters(algo, overrides)
     filter_kwargs: dict[str, Any] | None = None
     if filtered:
@@ -264,6 +281,7 @@ def train(
         intervention_penalty=intervention_penalty, correction_penalty=correction_penalty,
         observe_filter=observe_filter, store_executed=store_executed, horizon=horizon,
         penalty_ramp=None if penalty_ramp is None else [float(v) for v in penalty_ramp],
+        residual=residual, residual_scale=float(residual_scale) if residual else None,
         n_envs=n_envs, subproc=subproc, vectorized=vectorized, threads=threads,
         eval_freq=eval_freq, eval_episodes=eval_episodes, eval_seed=eval_seed,
         env_kwargs={k: _plain(v) for k, v in (env_kwargs or {}).items()},
@@ -272,7 +290,8 @@ def train(
     (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
 
     env_args = {"filtered": filtered, "filter_kwargs": filter_kwargs, "feedback_kwargs": feedback_kwargs,
-                "env_kwargs": env_kwargs}
+                "env_kwargs": env_kwargs,
+                "residual": None if residual is None else {"base": residual, "scale": float(residual_scale)}}
     if vectorized:
         venv = _vector_env(env_id, n_envs, seed, filtered, filter_kwargs, feedback_kwargs, env_kwargs, out)
     else:
@@ -335,6 +354,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--penalty-ramp", type=float, nargs=2, default=None, metavar=("START", "END"),
                         help="warm-up: penalties 0 before START, full from END (fractions of --timesteps)")
     parser.add_argument("--observe-filter", action="store_true", help="append what the filter did to the obs")
+    parser.add_argument("--residual", choices=("clf", "clf-paper"), default=None,
+                        help="learn a residual on this nominal controller (agents.residual)")
+    parser.add_argument("--residual-scale", type=float, default=0.5, help="largest residual [normalised units]")
     parser.add_argument("--store-executed", action="store_true", help="SAC/TD3: store the executed action")
     parser.add_argument("--horizon", type=float, default=None,
                         help="filter horizon T [s] (0: one-step filter; default: the filter's default)")
@@ -362,7 +384,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             eval_seed=args.eval_seed, checkpoint_freq=args.checkpoint_freq, threads=args.threads,
             progress=not args.no_progress, env_kwargs=env_kwargs, correction_penalty=args.correction_penalty,
             observe_filter=args.observe_filter, store_executed=args.store_executed, horizon=args.horizon,
-            vectorized=args.vectorized, penalty_ramp=args.penalty_ramp,
+            vectorized=args.vectorized, penalty_ramp=args.penalty_ramp, residual=args.residual,
+            residual_scale=args.residual_scale,
         )
     except ValueError as exc:
         parser.exit(2, f"error: {exc}\n")
