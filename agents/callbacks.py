@@ -170,7 +170,7 @@ def ramp_scale(progress: float, start: float, end: float) -> float:
     0 before ``start``, 1 from ``end`` on, linear in between (a step at ``start`` when ``start == end``).
 
     Example:
-        >>> [ramp_scale(p, 0.2, 0.6) for p in (0.0, 0.2, 0.4, 0.6, 1.0)]
+        >>> [round(ramp_scale(p, 0.2, 0.6), 6) for p in (0.0, 0.2, 0.4, 0.6, 1.0)]
         [0.0, 0.0, 0.5, 1.0, 1.0]
     """
     if progress >= end:

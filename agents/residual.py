@@ -19,7 +19,7 @@ Example:
     >>> env = ResidualAction(cbf_gym.SafetyFilter(gym.make("cbf_gym/PaperStatic-v0")), base="clf", scale=0.5)
     >>> obs, _ = env.reset(seed=0)
     >>> obs.shape, env.action_space.shape
-    ((31,), (2,))
+    ((37,), (2,))
 """
 
 from __future__ import annotations

@@ -72,6 +72,8 @@ def describe_signals(kw: dict[str, Any]) -> str:
     Example:
         >>> describe_signals({"intervention_penalty": 0.1, "observe_filter": True})
         'indicator(p=0.1)+observe'
+        >>> describe_signals({"residual": "clf", "correction_penalty": 1.0, "penalty_ramp": [0.1, 0.5]})
+        'residual(clf,0.5)+correction(k=1.0)+ramp(0.1-0.5)'
     """
     parts = []
     if kw.get("residual"):
