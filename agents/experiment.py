@@ -152,8 +152,10 @@ def run_trial(trial: dict[str, Any], out: Path, eval_episodes: int = 100, eval_s
         env_id, env_kwargs = kw["env_id"], dict(kw.get("env_kwargs") or {})
         policy, observe = str(run_dir / "model.zip"), bool(kw.get("observe_filter", False))
         residual = residual_kwargs(kw)
-        # the filter the model was trained with; a model trained without one is evaluated through the one-step filter
-        filter_kwargs = {"horizon": kw["horizon"] if kw.get("horizon") is not None else 0.0}
+        # the filter the model was trained with (no horizon given: the filter's default, the horizon layer); a model
+        # trained without one is evaluated through the one-step filter
+        filter_kwargs = ({} if kw.get("horizon") is None else {"horizon": kw["horizon"]}) if kw.get("filtered") \
+            else {"horizon": 0.0}
         record.update({k: summary[k] for k in ("train_steps", "train_episodes", "train_collisions",
                                               "train_collisions_with_all_qps_feasible", "train_infeasible_steps",
                                               "train_intervention_rate", "wall_time_s", "steps_per_s")})

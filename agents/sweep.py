@@ -114,7 +114,8 @@ def grid_trials(base: dict[str, Any], axes: dict[str, Sequence[Any]]) -> tuple[l
         except ValueError as exc:
             skipped.append(f"{tag}: {exc}")
             continue
-        filt = "off" if not kw.get("filtered") else ("horizon" if kw.get("horizon") else "one-step")
+        # no horizon given: the filter's default, the horizon layer (``horizon=0`` is the one-step filter)
+        filt = "off" if not kw.get("filtered") else ("one-step" if kw.get("horizon") == 0 else "horizon")
         name = f"{kw['algo']}_{filt}_{tag}_s{kw.get('seed', 0)}"
         name = "".join(c if c.isalnum() or c in "._-" else "-" for c in name)
         trials.append({"name": name, "train": kw, "tags": {"algo": kw["algo"], "filter": filt, "variant": tag,

@@ -83,3 +83,21 @@ def test_shipped_sweep_configs_load_and_expand():
         if "grid" in cfg:
             n += len(grid_trials(cfg["grid"].get("base", {}), cfg["grid"].get("axes", {}))[0])
         assert n > 0, path
+
+
+def test_a_grid_without_horizon_is_labelled_and_evaluated_as_the_filters_default_layer(monkeypatch, tmp_path):
+    import agents.experiment as experiment
+
+    base = {"algo": "ppo", "env_id": "cbf_gym/UnicycleNav-v0", "filtered": True, "timesteps": 10}
+    trials, _ = grid_trials(base, {"horizon": [None, 0.0, 2.0], "seed": [0]})
+    assert [t["tags"]["filter"] for t in trials] == ["horizon", "one-step", "horizon"]
+    seen = []
+    monkeypatch.setattr(experiment, "train", lambda **kw: {k: 0.0 for k in (
+        "train_steps", "train_episodes", "train_collisions", "train_collisions_with_all_qps_feasible",
+        "train_infeasible_steps", "train_intervention_rate", "wall_time_s", "steps_per_s")})
+    monkeypatch.setattr(experiment, "_evaluate", lambda *a: seen.append((a[2], a[7])) or {})
+    for trial in trials:
+        experiment.run_trial(trial, tmp_path, eval_episodes=1, eval_levels=(1,))
+    # evaluated through the filter it was trained with ({} = the default horizon layer), on and off
+    assert seen == [(True, {}), (False, {}), (True, {"horizon": 0.0}), (False, {"horizon": 0.0}),
+                    (True, {"horizon": 2.0}), (False, {"horizon": 2.0})]
