@@ -10,7 +10,8 @@ from agents.sweep import grid_trials, load_config, main
 CONFIG = {
     "name": "tiny",
     "grid": {
-        "base": {"algo": "ppo", "env_id": "cbf_gym/UnicycleNav-v0", "filtered": True, "timesteps": 256, "n_envs": 1,
+        "base": {"algo": "ppo", "env_id": "cbf_gym/UnicycleNav-v0", "filtered": True, "horizon": 0.0, "timesteps": 256,
+                 "n_envs": 1,
                  "env_kwargs": {"level": 1, "max_episode_steps": 40}, "overrides": ["n_steps=128", "batch_size=64"]},
         "axes": {"correction_penalty": [0.0, 0.5], "seed": [0]},
     },
@@ -48,7 +49,7 @@ def test_grid_trials_skip_rejected_combinations():
                                   {"filtered": [True, False], "observe_filter": [False, True]})
     assert len(trials) == 3 and len(skipped) == 1 and "need the filter" in skipped[0]
     assert [t["tags"]["variant"] for t in trials] == ["none", "observe", "none"]
-    assert {t["tags"]["filter"] for t in trials} == {"one-step", "off"}
+    assert {t["tags"]["filter"] for t in trials} == {"horizon", "off"}  # no horizon given: the default layer
     with pytest.raises(ValueError, match="non-empty list"):
         grid_trials({"algo": "ppo"}, {"seed": 3})
 
