@@ -222,10 +222,15 @@ def report(records: Sequence[dict[str, Any]], header: str = "") -> str:
     return "\n".join(lines)
 
 
+def _counts(values: Sequence[float]) -> str:
+    """Per-run counts as they are ("0, 1, 0"): a mean ± std rounded to integers would hide a single event."""
+    return ", ".join(f"{v:.0f}" for v in values)
+
+
 def _train_cells(rs: Sequence[dict[str, Any]], filtered: bool) -> str:
-    feasible = _ms([r["train_collisions_with_all_qps_feasible"] for r in rs], ".0f") if filtered else "—"
+    feasible = _counts([r["train_collisions_with_all_qps_feasible"] for r in rs]) if filtered else "—"
     rate = _ms([r["train_intervention_rate"] for r in rs], ".3f") if filtered else "—"
-    return f"| {_ms([r['train_collisions'] for r in rs], '.0f')} | {feasible} | {rate} |"
+    return f"| {_counts([r['train_collisions'] for r in rs])} | {feasible} | {rate} |"
 
 
 def _target_lines(records: Sequence[dict[str, Any]]) -> list[str]:
