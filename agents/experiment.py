@@ -306,7 +306,8 @@ def write_results(out: Path, header: str = "") -> list[dict[str, Any]]:
     records = [json.loads(p.read_text()) for p in sorted((Path(out) / "records").glob("*.json"))]
     if not records:
         return []
-    (out / "results.json").write_text(json.dumps({"header": header, "records": records}, indent=1) + "\n")
+    slim = [{k: v for k, v in r.items() if k != "curve"} for r in records]  # the curves stay in records/ and the PNGs
+    (out / "results.json").write_text(json.dumps({"header": header, "records": slim}, indent=1) + "\n")
     (out / "results.md").write_text(report(records, header) + "\n")
     _plots(records, out)
     return records

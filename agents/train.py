@@ -332,6 +332,7 @@ def train(
     if store_executed:
         summary["buffer_actions_replaced"] = int(model.replay_buffer.replaced)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    model.logger.close()  # the CSV / TensorBoard files SB3's logger keeps open
     venv.close()
     eval_env.close()
     return summary

@@ -36,7 +36,9 @@ from numpy.typing import NDArray
 
 __all__ = [
     "FEEDBACK_SIZE",
+    "CorrectionPenaltySetter",
     "FilterFeedback",
+    "InterventionPenaltySetter",
     "VectorFilterFeedback",
     "corrected_reward",
     "feedback_array",
@@ -59,6 +61,36 @@ def nonnegative(value: float, name: str) -> float:
     if not math.isfinite(value) or value < 0:
         raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
     return float(value)
+
+
+class CorrectionPenaltySetter:
+    """``set_correction_penalty(k)`` for a wrapper holding ``correction_penalty`` (what a schedule calls)."""
+
+    correction_penalty: float
+
+    def set_correction_penalty(self, correction_penalty: float) -> None:
+        """Change k of the correction penalty from the next step on (a schedule, e.g. a warm-up ramp).
+
+        Raises:
+            TypeError: If ``correction_penalty`` is not a number.
+            ValueError: If it is negative or not finite (``k`` is left unchanged).
+        """
+        self.correction_penalty = nonnegative(correction_penalty, "correction_penalty")
+
+
+class InterventionPenaltySetter:
+    """``set_intervention_penalty(p)`` for a filter holding ``intervention_penalty`` (what a schedule calls)."""
+
+    intervention_penalty: float
+
+    def set_intervention_penalty(self, intervention_penalty: float) -> None:
+        """Change the indicator penalty from the next step on (a schedule).
+
+        Raises:
+            TypeError: If ``intervention_penalty`` is not a number.
+            ValueError: If it is negative or not finite (the penalty is left unchanged).
+        """
+        self.intervention_penalty = nonnegative(intervention_penalty, "intervention_penalty")
 
 
 def corrected_reward(reward: SupportsFloat, correction: float, k: float) -> float:
@@ -175,7 +207,7 @@ def _find_filter(env: gym.Env[Any, Any]) -> Any:
     return None
 
 
-class FilterFeedback(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
+class FilterFeedback(CorrectionPenaltySetter, gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructorArgs):
     """Penalise the filter's correction and/or append what it did to the observation.
 
     Sits on top of a :class:`~cbf_gym.wrappers.safety_filter.SafetyFilter` (directly or with wrappers between
@@ -224,15 +256,6 @@ class FilterFeedback(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructo
         if self.observe_filter:
             self.observation_space = feedback_space(env.observation_space)
 
-    def set_correction_penalty(self, correction_penalty: float) -> None:
-        """Change k of the correction penalty from the next step on (a schedule, e.g. a warm-up ramp).
-
-        Raises:
-            TypeError: If ``correction_penalty`` is not a number.
-            ValueError: If it is negative or not finite (``k`` is left unchanged).
-        """
-        self.correction_penalty = nonnegative(correction_penalty, "correction_penalty")
-
     def _observe(self, obs: Any, features: NDArray[np.float32]) -> Any:
         if not self.observe_filter:
             return obs
@@ -255,7 +278,7 @@ class FilterFeedback(gym.Wrapper[Any, Any, Any, Any], gym.utils.RecordConstructo
         return self._observe(obs, features), reward, terminated, truncated, info
 
 
-class VectorFilterFeedback(gym.vector.VectorWrapper):
+class VectorFilterFeedback(CorrectionPenaltySetter, gym.vector.VectorWrapper):
     """:class:`FilterFeedback` for a vector env under :class:`~cbf_gym.wrappers.vector_filter.VectorSafetyFilter`.
 
     Reads the filter's info arrays (Gymnasium's vector-info convention: ``filter_*`` with ``_filter_*`` masks) and
@@ -289,15 +312,6 @@ class VectorFilterFeedback(gym.vector.VectorWrapper):
         if self.observe_filter:
             self.single_observation_space = feedback_space(env.single_observation_space)
             self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
-
-    def set_correction_penalty(self, correction_penalty: float) -> None:
-        """Change k of the correction penalty from the next step on (a schedule, e.g. a warm-up ramp).
-
-        Raises:
-            TypeError: If ``correction_penalty`` is not a number.
-            ValueError: If it is negative or not finite (``k`` is left unchanged).
-        """
-        self.correction_penalty = nonnegative(correction_penalty, "correction_penalty")
 
     def _observe(self, obs: Any, features: NDArray[np.float32]) -> Any:
         if not self.observe_filter:

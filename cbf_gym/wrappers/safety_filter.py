@@ -34,6 +34,8 @@ from cbf_gym.core.certificates import BarrierTerms
 from cbf_gym.params import Params, clipped_action
 from cbf_gym.solvers.backends import QPResult
 from cbf_gym.wrappers.feedback import (
+    CorrectionPenaltySetter,
+    InterventionPenaltySetter,
     corrected_reward,
     feedback_features,
     feedback_space,
@@ -113,7 +115,8 @@ class SolveTimeStats:
         return {"count": float(self.count), "median_us": self.median_us, "p99_us": self.p99_us}
 
 
-class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32]], gym.utils.RecordConstructorArgs):
+class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
+                   gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32]], gym.utils.RecordConstructorArgs):
     """Project every proposed (v, ω) through the CLF-CBF-QP and report what it changed.
 
     Per-step ``info`` keys:
@@ -387,14 +390,6 @@ class SafetyFilter(gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32
         if terminated or truncated:
             info.update(self.episode_statistics())
         return obs, reward, terminated, truncated, info
-
-    def set_intervention_penalty(self, intervention_penalty: float) -> None:
-        """Change the indicator penalty from the next step on (a schedule); ``ValueError`` if < 0 or not finite."""
-        self.intervention_penalty = nonnegative(intervention_penalty, "intervention_penalty")
-
-    def set_correction_penalty(self, correction_penalty: float) -> None:
-        """Change k of the correction penalty from the next step on; ``ValueError`` if < 0 or not finite."""
-        self.correction_penalty = nonnegative(correction_penalty, "correction_penalty")
 
     def episode_statistics(self) -> dict[str, float]:
         """The ``filter_episode_*`` totals of the current episode so far."""

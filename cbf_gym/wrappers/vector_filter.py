@@ -27,7 +27,7 @@ from cbf_gym.control.predict import Predictor
 from cbf_gym.core.certificates import Walls
 from cbf_gym.params import Params
 from cbf_gym.safety_state import SafetyBatch, SafetyState
-from cbf_gym.wrappers.feedback import nonnegative
+from cbf_gym.wrappers.feedback import InterventionPenaltySetter
 from cbf_gym.wrappers.safety_filter import ON_INFEASIBLE, InfeasibleQPError, SolveTimeStats
 
 __all__ = ["VectorSafetyFilter"]
@@ -59,7 +59,7 @@ def _world_state(batch: SafetyBatch, i: int) -> SafetyState:
         v_max=batch.v_max, omega_max=batch.omega_max, dt=batch.dt, **hints)
 
 
-class VectorSafetyFilter(gym.vector.VectorWrapper):
+class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
     """Filter every world's proposed (v, ω) through the CLF-CBF-QP, batched; report what it changed.
 
     The per-step info holds :class:`~cbf_gym.SafetyFilter`'s ``filter_*`` keys as arrays with a leading
@@ -190,10 +190,6 @@ class VectorSafetyFilter(gym.vector.VectorWrapper):
         self._reset_episodes(mask)
         self._autoreset[mask] = False
         return obs, info
-
-    def set_intervention_penalty(self, intervention_penalty: float) -> None:
-        """Change the indicator penalty from the next step on (a schedule); ``ValueError`` if < 0 or not finite."""
-        self.intervention_penalty = nonnegative(intervention_penalty, "intervention_penalty")
 
     def episode_statistics(self) -> dict[str, NDArray[np.float64]]:
         """The ``filter_episode_*`` totals of every world's current episode so far, arrays (N,)."""
