@@ -32,6 +32,7 @@ import numpy as np
 
 from agents.factory import make_env, merge_level, parse_env_kwargs, validate_env_id
 from agents.policies import CLFPolicy, NavigationPolicy, RandomPolicy, ZeroPolicy
+from agents.residual import residual_kwargs
 from cbf_gym.wrappers.feedback import FEEDBACK_SIZE
 from cbf_gym.wrappers.safety_filter import SafetyFilter
 
@@ -258,7 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="append the filter feedback to the observation (auto-detected for SB3 models)")
     parser.add_argument("--residual", choices=("clf", "clf-paper"), default=None,
                         help="the policy is a residual on this controller (a model trained with --residual)")
-    parser.add_argument("--residual-scale", type=float, default=0.5, help="its scale, as in training")
+    parser.add_argument("--residual-scale", type=float, default=None, help="its scale, as in training")
     parser.add_argument("--backend", choices=("daqp", "osqp"), default=None, help="filter QP back end")
     parser.add_argument("--on-infeasible", choices=("fallback", "brake", "raise"), default="fallback")
     parser.add_argument("--json", type=Path, default=None, help="write the summary as JSON")
@@ -271,7 +272,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         validate_env_id(args.env)
         env_kwargs = merge_level(parse_env_kwargs(args.env_kwargs), args.level)
         filter_kwargs = {"backend": args.backend, "on_infeasible": args.on_infeasible}
-        residual = None if args.residual is None else {"base": args.residual, "scale": args.residual_scale}
+        residual = residual_kwargs({"residual": args.residual, "residual_scale": args.residual_scale})
         env_args = {"filtered": args.filter == "on", "filter_kwargs": filter_kwargs, "env_kwargs": env_kwargs,
                     "residual": residual}
         observe = args.observe_filter

@@ -33,9 +33,10 @@ from numpy.typing import NDArray
 
 from agents.policies import CLFPolicy, NavigationPolicy
 
-__all__ = ["BASES", "ResidualAction", "residual_kwargs"]
+__all__ = ["BASES", "DEFAULT_SCALE", "ResidualAction", "residual_kwargs"]
 
 BASES = ("clf", "clf-paper")
+DEFAULT_SCALE = 0.5  # [normalised action units] largest residual per component, the one default of every CLI
 
 
 class ResidualAction(gym.Wrapper[NDArray[np.float32], NDArray[np.float32], Any, Any],
@@ -57,7 +58,7 @@ class ResidualAction(gym.Wrapper[NDArray[np.float32], NDArray[np.float32], Any, 
     any filter, normalised).
     """
 
-    def __init__(self, env: gym.Env[Any, Any], base: str = "clf", scale: float = 0.5) -> None:
+    def __init__(self, env: gym.Env[Any, Any], base: str = "clf", scale: float = DEFAULT_SCALE) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, base=base, scale=scale)
         gym.Wrapper.__init__(self, env)
         if base not in BASES:
@@ -105,4 +106,4 @@ def residual_kwargs(kw: dict[str, Any]) -> dict[str, Any] | None:
     """The :class:`ResidualAction` kwargs of a run's ``train()`` arguments or ``config.yaml`` (``None``: none)."""
     if not kw.get("residual"):
         return None
-    return {"base": kw["residual"], "scale": float(kw.get("residual_scale") or 0.5)}
+    return {"base": kw["residual"], "scale": float(kw.get("residual_scale") or DEFAULT_SCALE)}

@@ -38,6 +38,7 @@ from typing import Any
 import yaml
 
 from agents.experiment import build_trials, run_trial, write_results
+from agents.residual import DEFAULT_SCALE
 
 __all__ = ["StreamResults", "describe_signals", "grid_trials", "load_config", "main", "run_sweep", "run_trials"]
 
@@ -77,7 +78,7 @@ def describe_signals(kw: dict[str, Any]) -> str:
     """
     parts = []
     if kw.get("residual"):
-        parts.append(f"residual({kw['residual']},{float(kw.get('residual_scale') or 0.5):g})")
+        parts.append(f"residual({kw['residual']},{float(kw.get('residual_scale') or DEFAULT_SCALE):g})")
     if kw.get("intervention_penalty"):
         parts.append(f"indicator(p={kw['intervention_penalty']})")
     if kw.get("correction_penalty"):

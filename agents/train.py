@@ -199,7 +199,7 @@ def train(
     vectorized: bool = False,
     penalty_ramp: Sequence[float] | None = None,
     residual: str | None = None,
-    residual_scale: float = 0.5,
+    residual_scale: float | None = None,
 ) -> dict[str, Any]:
     """Train one agent; see the module docstring for what lands in ``out``.
 
@@ -235,7 +235,8 @@ def train(
         residual: Learn a residual on this nominal controller (``"clf"`` or ``"clf-paper"``,
             :class:`agents.residual.ResidualAction`) instead of the whole action; ``None``: off. Not with
             ``vectorized``.
-        residual_scale: The residual's largest magnitude per component [normalised action units].
+        residual_scale: The residual's largest magnitude per component [normalised action units] (``None``:
+            :data:`agents.residual.DEFAULT_SCALE`).
 
     Returns:
         The run summary (also written to ``out/summary.json``).
@@ -257,8 +258,9 @@ def train(
                   store_executed, horizon, penalty_ramp)
     validate_env_id(env_id)
     if residual is not None:
-        from agents.residual import BASES
+        from agents.residual import BASES, DEFAULT_SCALE
 
+        residual_scale = DEFAULT_SCALE if residual_scale is None else residual_scale
         if residual not in BASES:
             raise ValueError(f"--residual must be one of {BASES}, got {residual!r}")
         if not residual_scale > 0:
@@ -357,7 +359,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--observe-filter", action="store_true", help="append what the filter did to the obs")
     parser.add_argument("--residual", choices=("clf", "clf-paper"), default=None,
                         help="learn a residual on this nominal controller (agents.residual)")
-    parser.add_argument("--residual-scale", type=float, default=0.5, help="largest residual [normalised units]")
+    parser.add_argument("--residual-scale", type=float, default=None,
+                        help="largest residual [normalised units] (default: agents.residual.DEFAULT_SCALE)")
     parser.add_argument("--store-executed", action="store_true", help="SAC/TD3: store the executed action")
     parser.add_argument("--horizon", type=float, default=None,
                         help="filter horizon T [s] (0: one-step filter; default: the filter's default)")

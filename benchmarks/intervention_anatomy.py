@@ -28,6 +28,7 @@ import numpy as np
 
 from agents.evaluate import _wants_feedback, load_policy
 from agents.factory import make_env
+from agents.residual import residual_kwargs
 from cbf_gym.control.horizon_layer import PLAN_KINDS
 
 
@@ -94,13 +95,13 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--policy", required=True, help="clf | clf-paper | PATH.zip")
     parser.add_argument("--residual", choices=("clf", "clf-paper"), default=None)
-    parser.add_argument("--residual-scale", type=float, default=0.5)
+    parser.add_argument("--residual-scale", type=float, default=None)
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--seed", type=int, default=50_000)
     parser.add_argument("--level", type=int, default=1)
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
-    residual = None if args.residual is None else {"base": args.residual, "scale": args.residual_scale}
+    residual = residual_kwargs({"residual": args.residual, "residual_scale": args.residual_scale})
     out = anatomy(args.policy, args.episodes, args.seed, args.level, residual)
     for key, value in out.items():
         print(f"{key:<36} {json.dumps(value) if isinstance(value, dict) else value}")
