@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -30,7 +31,7 @@ from numpy.typing import NDArray
 
 from cbf_gym.safety_state import SafetyState
 
-__all__ = ["Renderer", "Trail", "Window"]
+__all__ = ["Renderer", "Trail", "View", "Window"]
 
 Trail = Sequence[tuple[complex, NDArray[np.complex128]]]  # per past step: robot centre, obstacle centres
 
@@ -52,20 +53,67 @@ def _fade(colour: tuple[int, int, int], alpha: float) -> tuple[int, int, int]:
     return tuple(round(b + (c - b) * alpha) for c, b in zip(colour, _BACKGROUND, strict=True))  # type: ignore[return-value]
 
 
+@dataclass(frozen=True)
+class View:
+    """The world → pixel transform of a square frame (what :class:`Renderer` draws with).
+
+    The longer side of ``bounds`` fills the frame; the shorter one is centred. Pixel coordinates are
+    (column, row) with the origin at the top-left corner of the frame and rows growing downward (y up in the world).
+
+    Attributes:
+        bounds: The shown rectangle (x_min, x_max, y_min, y_max) [m].
+        size: Frame width and height [px].
+
+    Example:
+        >>> View((0.0, 4.0, 0.0, 2.0), size=100).to_pixel(2.0, 1.0)
+        (50.0, 50.0)
+        >>> View((0.0, 4.0, 0.0, 2.0), size=100).px_per_m
+        25.0
+    """
+
+    bounds: tuple[float, float, float, float]
+    size: int
+
+    def __post_init__(self) -> None:
+        x0, x1, y0, y1 = self.bounds
+        if not (x1 > x0 and y1 > y0):
+            raise ValueError(f"bounds must have x_min < x_max and y_min < y_max, got {self.bounds}")
+        if self.size < 16:
+            raise ValueError(f"size must be >= 16 px, got {self.size}")
+
+    @property
+    def span(self) -> float:
+        """Side of the shown square [m]."""
+        x0, x1, y0, y1 = self.bounds
+        return max(x1 - x0, y1 - y0)
+
+    @property
+    def px_per_m(self) -> float:
+        """Scale [px/m] on the frame."""
+        return self.size / self.span
+
+    def to_pixel(self, x: float, y: float, scale: float = 1.0) -> tuple[float, float]:
+        """World point (x [m], y [m]) → (column [px], row [px]) on a frame ``scale`` times ``size``."""
+        x0, x1, y0, y1 = self.bounds
+        half = self.span / 2.0
+        px = self.size * scale / self.span
+        return ((x - (x0 + x1) / 2.0 + half) * px, ((y0 + y1) / 2.0 + half - y) * px)
+
+
 class Renderer:
     """Draws frames of a fixed world rectangle.
 
     Args:
         bounds: The shown rectangle (x_min, x_max, y_min, y_max) [m]; the longer side fills the frame.
         size: Frame width and height [px].
+
+    Attributes:
+        view: The world → pixel transform of its frames (for overlays, :mod:`cbf_gym.viz.overlay`).
     """
 
     def __init__(self, bounds: tuple[float, float, float, float], size: int = 480) -> None:
         x0, x1, y0, y1 = bounds
-        if not (x1 > x0 and y1 > y0):
-            raise ValueError(f"bounds must have x_min < x_max and y_min < y_max, got {bounds}")
-        if size < 16:
-            raise ValueError(f"size must be >= 16 px, got {size}")
+        self.view = View((float(x0), float(x1), float(y0), float(y1)), int(size))  # validates
         self.size = int(size)
         span = max(x1 - x0, y1 - y0)
         self._cx, self._cy = (x0 + x1) / 2.0, (y0 + y1) / 2.0
