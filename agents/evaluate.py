@@ -4,14 +4,17 @@ Usage::
 
     python -m agents.evaluate --env cbf_gym/UnicycleNav-v0 --policy clf|clf-paper|random|zero|PATH.zip \
         --episodes 100 --filter on|off --seed 0 [--env-kwargs level=2 max_speed=0.25] [--observe-filter] \
-        [--residual clf [--residual-scale 0.5]] [--json out.json] [--csv out.csv]
+        [--residual clf [--residual-scale 0.5]] [--json out.json] [--csv out.csv] [--plot DIR]
 
 A model trained with ``--observe-filter`` is recognised by its observation size and gets the filter feedback
 entries automatically (constant "no filtering" entries with ``--filter off``).
 
 Prints a table and writes the same figures as JSON (one object with the keys of :data:`METRICS` plus
 ``config``) and/or CSV (one row per episode). Episode ``i`` is reset with seed ``seed + i``, so two
-policies evaluated with the same seed face the same scenes.
+policies evaluated with the same seed face the same scenes. ``--plot DIR`` writes the four intervention figures of
+the evaluated episodes (:func:`cbf_gym.viz.save_intervention_figures`: ``intervention_map.png``,
+``correction_histogram.png``, ``rate_by_clearance.png``, ``plan_kinds.png``); logging them reads the safety state
+before each step and changes nothing that is measured.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import numpy as np
 from agents.factory import make_env, merge_level, parse_env_kwargs, validate_env_id
 from agents.policies import CLFPolicy, NavigationPolicy, RandomPolicy, ZeroPolicy
 from agents.residual import residual_kwargs
+from cbf_gym.viz import InterventionLog, save_intervention_figures
 from cbf_gym.wrappers.feedback import FEEDBACK_SIZE
 from cbf_gym.wrappers.safety_filter import SafetyFilter
 
@@ -101,6 +105,7 @@ def evaluate(
     seed: int = 0,
     deterministic: bool = True,
     progress: bool = True,
+    log: InterventionLog | None = None,
 ) -> list[EpisodeRecord]:
     """Roll ``policy`` out for ``episodes`` episodes (episode ``i`` reset with seed ``seed + i``).
 
@@ -111,6 +116,8 @@ def evaluate(
         seed: Seed of the first episode.
         deterministic: Passed to ``predict``.
         progress: Show a tqdm progress bar.
+        log: If given, every step is added to it (:meth:`~cbf_gym.viz.InterventionLog.add`, episode ``i`` as
+            episode ``i``), for the intervention figures.
 
     Returns:
         One :class:`EpisodeRecord` per episode.
@@ -129,7 +136,10 @@ def evaluate(
         min_clear = math.inf
         while not done:
             action, _ = policy.predict(obs, deterministic=deterministic)
+            state = env.unwrapped.safety_state() if log is not None else None  # read-only: changes nothing
             obs, reward, terminated, truncated, info = env.step(action)
+            if log is not None and state is not None:
+                log.add(state, info, episode=i)
             done = terminated or truncated
             steps += 1
             ret += float(reward)
@@ -264,6 +274,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--on-infeasible", choices=("fallback", "brake", "raise"), default="fallback")
     parser.add_argument("--json", type=Path, default=None, help="write the summary as JSON")
     parser.add_argument("--csv", type=Path, default=None, help="write per-episode rows as CSV")
+    parser.add_argument("--plot", type=Path, default=None, metavar="DIR",
+                        help="write the four intervention figures (PNG) of the evaluated episodes into DIR")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     try:
@@ -285,7 +297,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_observation_size(policy, env)
     except (ValueError, TypeError) as exc:
         parser.exit(2, f"error: {exc}\n")
-    records = evaluate(env, policy, args.episodes, seed=args.seed, progress=not args.no_progress)
+    log = InterventionLog() if args.plot else None
+    records = evaluate(env, policy, args.episodes, seed=args.seed, progress=not args.no_progress, log=log)
     filt = _find_filter(env)
     summary = summarise(records, filt.solve_stats.as_dict() if filt else None)
     summary["config"] = {
@@ -306,6 +319,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             writer = csv.DictWriter(fh, fieldnames=list(asdict(records[0])))
             writer.writeheader()
             writer.writerows(asdict(r) for r in records)
+    if log is not None:
+        for path in save_intervention_figures(log.records, args.plot).values():
+            print(f"wrote {path}")
     env.close()
     return 0
 

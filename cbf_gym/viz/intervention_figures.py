@@ -76,7 +76,9 @@ def plot_intervention_map(records: Sequence[InterventionRecord], ax: Axes | None
         _, ax = plt.subplots(figsize=(6.4, 6.0), layout="constrained")
     xs: list[NDArray[np.float64]] = []
     ys: list[NDArray[np.float64]] = []
-    for k, episode in enumerate(_episodes(records)):
+    episodes = _episodes(records)
+    faint = max(0.12, 0.45 / math.sqrt(max(len(episodes), 1)))  # obstacle paths: fainter as episodes pile up
+    for k, episode in enumerate(episodes):
         path = np.array([(r.x, r.y) for r in episode])
         xs.append(path[:, 0])
         ys.append(path[:, 1])
@@ -84,10 +86,10 @@ def plot_intervention_map(records: Sequence[InterventionRecord], ax: Axes | None
                 label="robot path" if k == 0 else None)
         obstacles = np.stack([r.obstacles for r in episode]) if episode[0].obstacles.size else np.zeros((0, 0, 2))
         for i in range(obstacles.shape[1]):
-            ax.plot(obstacles[:, i, 0], obstacles[:, i, 1], color="tab:red", lw=0.6, alpha=0.15, zorder=1,
+            ax.plot(obstacles[:, i, 0], obstacles[:, i, 1], color="tab:red", lw=0.6, alpha=faint, zorder=1,
                     label="obstacle paths" if k == 0 and i == 0 else None)
             ax.add_patch(Circle(tuple(obstacles[0, i]), float(episode[0].obstacle_radii[i]), fill=False,
-                                ec="tab:red", lw=0.5, alpha=0.2, zorder=1))
+                                ec="tab:red", lw=0.5, alpha=faint, zorder=1))
             xs.append(obstacles[:, i, 0])
             ys.append(obstacles[:, i, 1])
         ax.plot(path[0, 0], path[0, 1], "^", color="black", ms=6, zorder=4, label="start" if k == 0 else None)
@@ -114,8 +116,7 @@ def plot_intervention_map(records: Sequence[InterventionRecord], ax: Axes | None
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    n_ep = len(_episodes(records))
-    ax.set_title(f"where the filter intervened: {len(hit)} of {len(records)} steps, {n_ep} episode(s)")
+    ax.set_title(f"where the filter intervened: {len(hit)} of {len(records)} steps, {len(episodes)} episode(s)")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=5, fontsize=7)
     return ax
 

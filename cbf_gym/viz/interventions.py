@@ -225,7 +225,11 @@ class ClearanceBins:
 
 def rate_by_clearance(records: Sequence[InterventionRecord], edges: Sequence[float] = CLEARANCE_EDGES
                       ) -> ClearanceBins:
-    """Bin the steps by their nearest-obstacle clearance [m]: bin k holds ``edges[k] <= c < edges[k+1]``."""
+    """Bin the steps by their nearest-obstacle clearance [m].
+
+    Bin k holds ``edges[k] <= c < edges[k+1]``, the last one also ``c == edges[-1]``; clearances outside the edges
+    are not counted (the default edges run from −inf to +inf, so every step is).
+    """
     e = np.asarray(edges, dtype=np.float64)
     if e.ndim != 1 or len(e) < 2 or np.any(np.diff(e) <= 0):
         raise ValueError(f"edges must be increasing, at least two, got {edges}")

@@ -154,7 +154,7 @@ def _active(draw: Any, view: View, state: SafetyState, rows: Sequence[int]) -> N
     for row in sorted({int(r) for r in rows}):
         if 0 <= row < n:
             cx, cy = view.to_pixel(*state.obstacle_positions[row].tolist(), _S)
-            r = float(state.obstacle_radii[row]) * view.px_per_m * _S + 3.0 * _S
+            r = float(state.obstacle_radii[row]) * view.px_per_m * _S + 5.0 * _S  # a 3 px ring, 2 px off the disc
             draw.ellipse([cx - r, cy - r, cx + r, cy + r], outline=_INK, width=3 * _S)
         elif state.walls is not None and 0 <= row - n < len(state.walls.offsets):
             j = row - n
@@ -223,7 +223,7 @@ def draw_filter_overlay(
     if frame.shape != (view.size, view.size, 3) or frame.dtype != np.uint8:
         raise ValueError(f"frame must be ({view.size}, {view.size}, 3) uint8 for this view, "
                          f"got {frame.shape} {frame.dtype}")
-    img = Image.fromarray(np.repeat(np.repeat(frame, _S, axis=0), _S, axis=1), "RGB")
+    img = Image.fromarray(np.ascontiguousarray(np.repeat(np.repeat(frame, _S, axis=0), _S, axis=1)))
     if plan_path is not None:
         _layer(img, PLAN_COLOUR, 0.9, lambda d: _plan(d, view, plan_path))
     rows = tuple(info.get("filter_active", ()))
