@@ -4,6 +4,7 @@ Imports nothing of :mod:`cbf_gym.envs` (``media`` drives an env through gym's pu
 no drawing library: matplotlib and Pillow load on the first figure or frame.
 """
 
+from cbf_gym.viz.examples import intervention_examples
 from cbf_gym.viz.intervention_figures import (
     FIGURES,
     plot_correction_histogram,
@@ -35,6 +36,7 @@ __all__ = [
     "action_path",
     "correction_components",
     "draw_filter_overlay",
+    "intervention_examples",
     "plan_kind_counts",
     "plot_correction_histogram",
     "plot_intervention_map",

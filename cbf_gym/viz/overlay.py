@@ -54,7 +54,7 @@ from cbf_gym.viz.rendering import View
 __all__ = ["ACTIVE_COLOUR", "EXECUTED_COLOUR", "PLAN_COLOUR", "PROPOSED_ALPHA", "action_path", "draw_filter_overlay"]
 
 EXECUTED_COLOUR = (120, 40, 170)  # solid arrow: what the env executed
-PROPOSED_ALPHA = 0.4  # the proposed (ghost) arrow: the executed colour at this opacity
+PROPOSED_ALPHA = 0.45  # the proposed (ghost) arrow: the executed colour at this opacity
 ACTIVE_COLOUR = (245, 165, 0)  # rings / bands of the active barrier rows
 PLAN_COLOUR = (0, 150, 150)  # the verified plan's path
 _LABEL_COLOUR = (30, 30, 30)

@@ -175,3 +175,11 @@ def test_clearance_bins_edges() -> None:
     assert rate_by_clearance(recs, edges=(0.0, 0.25)).steps.tolist() == [2]  # last bin closed; outside: not counted
     with pytest.raises(ValueError, match="increasing"):
         rate_by_clearance(recs, edges=(1.0, 0.0))
+
+
+def test_the_docs_examples_are_written(tmp_path: Path) -> None:
+    from cbf_gym.viz import intervention_examples
+
+    paths = intervention_examples(tmp_path, episodes=2, env_kwargs={"level": 2, "max_episode_steps": 40}, frames=1)
+    assert set(paths) == {*FIGURES, "filter_overlay"}
+    assert all(p.read_bytes().startswith(PNG) for p in paths.values())
