@@ -1,4 +1,4 @@
-"""The four figures of an intervention study, drawn from :class:`~cbf_gym.viz.interventions.InterventionRecord` s.
+"""The four figures of an intervention study, drawn from :class:`~cbf_gym.viz.interventions.InterventionRecord` data.
 
 Plotting only reads records (:mod:`cbf_gym.viz.interventions` collects and bins them); matplotlib is imported
 lazily. Every ``plot_*`` function draws into axes you pass (or a new figure) and returns them;

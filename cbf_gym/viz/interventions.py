@@ -145,7 +145,7 @@ class InterventionRecord:
 
 
 class InterventionLog:
-    """Collects :class:`InterventionRecord` s, one :meth:`add` per step (see the module docstring).
+    """Collects one :class:`InterventionRecord` per :meth:`add` call, i.e. per step (see the module docstring).
 
     Attributes:
         records: The records so far, in order.

@@ -8,7 +8,7 @@ What is drawn (all from the robot's pose in ``state``, i.e. the pose the frame s
 
 - **Actions as arcs.** An action (v [m/s], ω [rad/s]) is drawn as the path the robot's disc centre would follow
   holding it for ``seconds`` (default 1 s, the same second of motion as the obstacles' velocity arrows), ending in
-  an arrowhead: its length is ∝ |v|, it bends with curvature ω/v, it points backward when v < 0, and a turn in
+  an arrowhead: its length is ∝ ``|v|``, it bends with curvature ω/v, it points backward when v < 0, and a turn in
   place (v = 0) is the short arc of radius l (the lookahead) that the disc centre sweeps around the rear axle.
   A (near) zero action is a small ring at the disc centre. The *proposed* action (``filter_proposed``) is a
   translucent ghost, the *executed* one (``filter_executed``) a solid arrow on top: where the filter did not
@@ -207,7 +207,7 @@ def draw_filter_overlay(
             unchanged).
         state: The safety state the frame shows (the pose after the step whose ``info`` this is).
         plan_path: Optional points (x [m], y [m]) of the verified plan over T, shape (K, 2); ``None``: not drawn.
-        seconds: How long each action arc is held [s] (its length is ``seconds`` × |v|).
+        seconds: How long each action arc is held [s] (its length is ``seconds`` × ``|v|``).
         label: Write the plan kind, the correction [physical units] and the number of active rows in the
             lower-left corner.
 
