@@ -106,9 +106,13 @@ def _layer(img: Any, colour: tuple[int, int, int], alpha: float, paint: Any) -> 
 
     mask = Image.new("L", img.size, 0)
     paint(ImageDraw.Draw(mask))
+    box = mask.getbbox()
+    if box is None:
+        return
+    mask = mask.crop(box)  # paste only where the mark is: a full-frame paste costs ~15 ms
     if alpha < 1.0:
         mask = mask.point(lambda v: round(v * alpha))
-    img.paste(colour, mask=mask)
+    img.paste(colour, box, mask)
 
 
 def _arrow(draw: Any, view: View, points: NDArray[np.float64], width: int) -> None:
@@ -223,7 +227,7 @@ def draw_filter_overlay(
     if frame.shape != (view.size, view.size, 3) or frame.dtype != np.uint8:
         raise ValueError(f"frame must be ({view.size}, {view.size}, 3) uint8 for this view, "
                          f"got {frame.shape} {frame.dtype}")
-    img = Image.fromarray(np.ascontiguousarray(np.repeat(np.repeat(frame, _S, axis=0), _S, axis=1)))
+    img = Image.fromarray(np.ascontiguousarray(frame)).resize((view.size * _S,) * 2, Image.Resampling.NEAREST)
     if plan_path is not None:
         _layer(img, PLAN_COLOUR, 0.9, lambda d: _plan(d, view, plan_path))
     rows = tuple(info.get("filter_active", ()))
