@@ -247,7 +247,10 @@ class HorizonParams(_Frozen):
         search_backups: Backups tried after each searched candidate: those that came closest to verifying
             the QP's answer [count].
         match_tolerance: Largest difference between a predicted and an observed obstacle position
-            [m] or velocity [m/s] at which the cached prediction is kept (else it is recomputed).
+            [m] or velocity [m/s] at which a user predictor's cached prediction may be kept.
+        guard_unpredicted: Keep every executed input inside the one-step barrier rows of the obstacles the
+            prediction cannot reproduce (a NaN speed hint, or no hints at all) whenever the QP is feasible,
+            so the layer is held to the paper's filter's safe set for them.
     """
 
     horizon: float = 3.0  # [s]
@@ -259,6 +262,7 @@ class HorizonParams(_Frozen):
     search_chunk: int = 16
     search_backups: int = 6
     match_tolerance: float = 1e-6  # [m], [m/s]
+    guard_unpredicted: bool = True
 
     def __post_init__(self) -> None:
         for name in ("horizon", "clearance_margin"):
@@ -269,6 +273,9 @@ class HorizonParams(_Frozen):
                 raise ValueError(f"HorizonParams.{name} must be finite and >= 0, got {value!r}")
             object.__setattr__(self, name, float(value))
         _check_positive(self, "match_tolerance")
+        if not isinstance(self.guard_unpredicted, (bool, np.bool_)):
+            raise TypeError(f"HorizonParams.guard_unpredicted must be a bool, got {self.guard_unpredicted!r}")
+        object.__setattr__(self, "guard_unpredicted", bool(self.guard_unpredicted))
         for name, upper in (("backup_speeds", 1.0), ("switch_times", math.inf)):
             raw = getattr(self, name)
             try:

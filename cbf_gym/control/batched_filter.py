@@ -53,6 +53,8 @@ class BatchedFilterResult:
         active: Active barrier rows (obstacle columns, then wall columns), shape (N, M + W).
         min_h: Smallest real barrier value [m² obstacles, m walls] (+inf without rows), shape (N,).
         fallback: :data:`NONE`, :data:`MAXIMIN` or :data:`BRAKE` per env, shape (N,).
+        a_hat: The normalised barrier rows ``â·u ≥ b̂`` the QP was solved with (obstacles, then walls), (N, M + W, 2).
+        b_hat: Their right-hand sides, (N, M + W).
     """
 
     u: NDArray[np.float64]
@@ -62,6 +64,8 @@ class BatchedFilterResult:
     active: NDArray[np.bool_]
     min_h: NDArray[np.float64]
     fallback: NDArray[np.intp]
+    a_hat: NDArray[np.float64]
+    b_hat: NDArray[np.float64]
 
 
 class BatchedCBFQP:
@@ -195,7 +199,7 @@ class BatchedCBFQP:
                 u[bad] = 0.0
                 fallback[bad] = BRAKE
         return BatchedFilterResult(u=u, ok=ok, delta=delta, shortcut=shortcut, active=active, min_h=min_h,
-                                   fallback=fallback)
+                                   fallback=fallback, a_hat=a_hat, b_hat=b_hat)
 
     def _solve_compiled(self, batch: Any, u_ref: NDArray[np.float64]) -> BatchedFilterResult:
         """:meth:`solve` of the pure filter on the compiled kernel; infeasible worlds take the numpy fallback."""
@@ -220,4 +224,4 @@ class BatchedCBFQP:
                 u[bad] = 0.0
                 fallback[bad] = BRAKE
         return BatchedFilterResult(u=u, ok=ok, delta=delta, shortcut=shortcut, active=active, min_h=min_h,
-                                   fallback=fallback)
+                                   fallback=fallback, a_hat=a_hat, b_hat=b_hat)

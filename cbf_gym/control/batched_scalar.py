@@ -52,6 +52,8 @@ class ScalarResult:
         active: Indices of the active barrier rows (obstacles, then walls), as ``QPResult.active``.
         min_h: Smallest barrier value [m² obstacles, m walls] (+inf without rows).
         fallback: ``""``, ``"maximin"`` or ``"brake"``.
+        rows: The normalised barrier rows ``(â (1, R, 2), b̂ (1, R))`` (obstacles, then walls) the QP was solved
+            with, for the horizon layer's guard.
     """
 
     u: tuple[float, float]
@@ -60,6 +62,7 @@ class ScalarResult:
     active: tuple[int, ...]
     min_h: float
     fallback: str
+    rows: tuple[Any, Any]
 
 
 class ScalarFilter:
@@ -129,11 +132,11 @@ class ScalarFilter:
         h = float(min_h[0])
         if ok[0]:
             act = () if shortcut[0] else tuple(np.flatnonzero(active[0]).tolist())
-            return ScalarResult((float(u[0, 0]), float(u[0, 1])), True, bool(shortcut[0]), act, h, "")
+            return ScalarResult((float(u[0, 0]), float(u[0, 1])), True, bool(shortcut[0]), act, h, "", (a_hat, b_hat))
         if self.on_infeasible == "none":
-            return ScalarResult((math.nan, math.nan), False, False, (), h, "")
+            return ScalarResult((math.nan, math.nan), False, False, (), h, "", (a_hat, b_hat))
         if self.on_infeasible == "brake" or nr == 0:
-            return ScalarResult((0.0, 0.0), False, False, (), h, "brake")
+            return ScalarResult((0.0, 0.0), False, False, (), h, "brake", (a_hat, b_hat))
         if self.compiled_fallback:
             kind = np.zeros(1, dtype=np.intp)
             compiled_maximin(np.zeros(1, dtype=np.intp), a_hat, b_hat, obstacle, np.ones((1, nr - m), dtype=np.bool_),
@@ -143,4 +146,5 @@ class ScalarFilter:
             rows = np.zeros((1, nr), dtype=bool)
             rows[0, :m] = True
             ub, kind = batched_maximin(a_hat, b_hat, rows, ~rows, -self._hi, self._hi)
-        return ScalarResult((float(ub[0, 0]), float(ub[0, 1])), False, False, (), h, str(FALLBACK_NAMES[kind[0]]))
+        return ScalarResult((float(ub[0, 0]), float(ub[0, 1])), False, False, (), h, str(FALLBACK_NAMES[kind[0]]),
+                            (a_hat, b_hat))

@@ -5,8 +5,8 @@ coming step ends (a copy of the env's own obstacle set, stepped ahead: :func:`ob
 input sequences over a horizon T for one that keeps the robot disc clear of every obstacle disc and wall
 at every instant: first constant (v, ω) arcs on a grid, then two-segment sequences (a grid input held until
 a switch time, then another). Each is checked on the env's geometry with the verifier of the horizon layer
-(:func:`cbf_gym.control.horizon.track_clearance`: chords between step ends, less the arc's deviation — a
-lower bound that is at most ≈ 4 mm below the true clearance), vectorised over plans × steps × obstacles.
+(:func:`cbf_gym.control.plan_geometry.sequence_clearance`, compiled: chords between step ends, less the arc's
+deviation — a lower bound that is at most ≈ 4 mm below the true clearance), over plans × steps × obstacles.
 "Not found" means none within this search, not a proof that none exists; "found" is a real escape.
 
 :func:`escape_report` answers, for one collision of a stress run, whether an escape existed at the collision
@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cbf_gym.control.horizon import body_centres, track_clearance
+from cbf_gym.control.plan_geometry import body_centres, sequence_clearance
 from cbf_gym.core.certificates import Walls
 
 __all__ = ["Escape", "EscapeOracle", "env_obstacle_track", "escape_report", "obstacle_track"]
@@ -149,24 +149,22 @@ class EscapeOracle:
         s = self.steps
         if track.shape[0] < s + 1:
             raise ValueError(f"track must cover {s + 1} step ends, got {track.shape[0]}")
-        tr = track[None, : s + 1]
+        tr = np.ascontiguousarray(track[: s + 1], dtype=np.complex128)
         m = track.shape[1]
-        rad = np.asarray(radii, dtype=np.float64).reshape(1, m)
-        mask = np.ones((1, m), dtype=bool)
+        reach = np.asarray(radii, dtype=np.float64).reshape(m) + self.radius
+        mask = np.ones(m, dtype=np.bool_)
         if walls is None or not len(walls):
-            normals, offsets, wmask = np.zeros((1, 0, 2)), np.zeros((1, 0)), np.zeros((1, 0), dtype=bool)
+            normals, offsets = np.zeros((0, 2)), np.zeros(0)
         else:
-            normals, offsets = walls.normals[None], walls.offsets[None]
-            wmask = np.ones(offsets.shape, dtype=bool)
-        rot = complex(math.cos(pose[2]), math.sin(pose[2]))
-        origin = complex(pose[0], pose[1])
+            normals, offsets = np.ascontiguousarray(walls.normals), np.ascontiguousarray(walls.offsets)
+        wmask = np.ones(offsets.shape[0], dtype=np.bool_)
+        p = np.ascontiguousarray(pose, dtype=np.float64)
         best: tuple[float, NDArray[np.float64], str] = (-math.inf, np.zeros((s, 2)), "arc")
         for name, seqs, q, dev in self._body:
             for start in range(0, seqs.shape[0], self.chunk):
                 sl = slice(start, start + self.chunk)
-                centres = origin + rot * q[sl]
-                c = track_clearance(centres[None], dev[sl][None], tr, rad, mask, normals, offsets, wmask,
-                                    self.radius)[0]
+                c = np.empty(q[sl].shape[0])
+                sequence_clearance(p, q[sl], dev[sl], tr, reach, mask, normals, offsets, wmask, self.radius, c)
                 i = int(c.argmax())
                 if c[i] > best[0]:
                     best = (float(c[i]), seqs[sl][i], name)

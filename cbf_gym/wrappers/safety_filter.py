@@ -25,14 +25,12 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from cbf_gym.control.batched_scalar import ScalarFilter
+from cbf_gym.control.batched_fallback import FALLBACK_NAMES
 from cbf_gym.control.controllers import CLFCBFQP
-from cbf_gym.control.fallback import maximin_action
-from cbf_gym.control.horizon_layer import HorizonLayer
+from cbf_gym.control.engine import FilterEngine
+from cbf_gym.control.horizon_layer import PLAN_KINDS, HorizonLayer, one_world
 from cbf_gym.control.predict import Predictor
-from cbf_gym.core.certificates import BarrierTerms
 from cbf_gym.params import Params, clipped_action
-from cbf_gym.solvers.backends import QPResult
 from cbf_gym.wrappers.feedback import (
     CorrectionPenaltySetter,
     InterventionPenaltySetter,
@@ -238,7 +236,7 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
             hp = hp.replace(horizon=float(horizon))
         self.params = Params(robot=base.robot, controller=controller, sim=base.sim, solver=solver, horizon=hp)
         self.horizon = self.params.horizon.horizon
-        self.layer = HorizonLayer(self.params, predictor) if self.params.horizon.steps(base.sim.dt) else None
+        self.layer = HorizonLayer(self.params, 1, predictor) if self.params.horizon.steps(base.sim.dt) else None
         self.margin = float(margin)
         self.sampled_data = bool(sampled_data)
         if not np.isfinite(self.margin) or self.margin < 0:
@@ -251,12 +249,13 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
             self.observation_space = feedback_space(env.observation_space)
         self.barrier = barrier
         self.use_clf = bool(clf)
-        self.controller = self._build_controller(solver.max_barriers)
-        # The pure filter on the default back end runs the compiled one-world kernel (same answers as the QP path,
-        # tested); an explicit backend= or the CLF row keeps the QP solver path.
-        self._scalar = (ScalarFilter(self.params, barrier=barrier, margin=self.margin, sampled_data=self.sampled_data,
-                                     on_infeasible="none" if on_infeasible == "raise" else on_infeasible)
-                        if backend is None and not self.use_clf else None)
+        # The default path is the compiled engine alone; the CLF row or an explicit backend= solves the QP with
+        # CLFCBFQP (daqp/OSQP) and hands its answer to the engine, which adds the fallback and the layer.
+        self.qp_path = backend is not None or self.use_clf
+        self.controller = self._build_controller(solver.max_barriers) if self.qp_path else None
+        self.engine = FilterEngine(self.params, 1, barrier=barrier, margin=self.margin, sampled_data=self.sampled_data,
+                                   on_infeasible="none" if on_infeasible == "raise" else on_infeasible,
+                                   layer=self.layer)
         self._u_max = np.array([self.params.robot.v_max, self.params.robot.omega_max])
         self.solve_stats = SolveTimeStats()
         self._reset_episode()
@@ -267,7 +266,7 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
 
     def _ensure_capacity(self, n_barriers: int) -> None:
         """Grow the QP layout (a new solver, set up once more) if a scene has more barriers than rows."""
-        if n_barriers > self.controller.max_barriers:
+        if self.controller is not None and n_barriers > self.controller.max_barriers:
             self.controller = self._build_controller(max(n_barriers, 2 * self.controller.max_barriers))
 
     # ------------------------------------------------------------------ episode bookkeeping
@@ -281,7 +280,8 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         """Reset the env, the solver's warm start and the episode counters."""
         obs, info = self.env.reset(seed=seed, options=options)
-        self.controller.reset()
+        if self.controller is not None:
+            self.controller.reset()
         if self.layer is not None:
             self.layer.reset()
         self._reset_episode()
@@ -304,72 +304,58 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
             InfeasibleQPError: When the QP fails and ``on_infeasible="raise"``.
         """
         a0, a1 = clipped_action(action)
-        proposed = np.array([a0 * self._u_max[0], a1 * self._u_max[1]])
+        proposed = np.array([[a0 * self._u_max[0], a1 * self._u_max[1]]])
         s = self.env.unwrapped.safety_state()
-        if self._scalar is not None:
-            t0 = time.perf_counter()
-            out = self._scalar.solve(s, proposed[0], proposed[1])
-            self.solve_stats.add(time.perf_counter() - t0)
-            ok = out.ok
-            if not ok and self.on_infeasible == "raise":
+        given, slack, qp_time = self._solve_qp(s, proposed[0]) if self.qp_path else (None, 0.0, 0.0)
+        t0 = time.perf_counter()
+        res = self.engine.step(one_world(s), proposed, given=given, states=self._states(s))
+        self.solve_stats.add(time.perf_counter() - t0 + qp_time)
+        ok = bool(res.ok[0])
+        if not ok:
+            if self.on_infeasible == "raise":
                 raise InfeasibleQPError(f"safety QP infeasible at t = {s.time:.2f} s")
-            executed = np.array(out.u)
-            slack, min_h, active, status, fallback = (0.0 if ok else float("nan"), out.min_h, out.active,
-                                                      "solved" if ok else "infeasible", out.fallback)
-        else:
-            executed, ok, slack, min_h, active, status, fallback = self._solve_qp(s, proposed)
+            slack = float("nan")
+        executed = res.u[0].copy()
         plan, plan_clearance = "none", float("nan")
         if self.layer is not None:
-            executed, plan, plan_clearance = self.layer.decide(s, proposed, executed, ok)
-        correction = math.hypot(executed[0] - proposed[0], executed[1] - proposed[1])
+            plan, plan_clearance = PLAN_KINDS[res.kind[0]], float(res.clearance[0])
+        p = proposed[0]
+        correction = math.hypot(executed[0] - p[0], executed[1] - p[1])
+        active = () if res.shortcut[0] else tuple(np.flatnonzero(res.active[0]).tolist())
         info = {
-            "filter_proposed": proposed,
+            "filter_proposed": p,
             "filter_executed": executed,
             "filter_correction": correction,
             "filter_intervened": bool(correction > self.params.controller.intervention_threshold),
             "filter_slack": slack,
-            "filter_min_h": min_h,
+            "filter_min_h": float(res.min_h[0]),
             "filter_active": active,
-            "filter_status": status,
+            "filter_status": "solved" if ok else "infeasible",
             "filter_feasible": ok,
-            "filter_fallback": fallback,
+            "filter_fallback": str(FALLBACK_NAMES[res.fallback[0]]),
             "filter_plan": plan,
             "filter_plan_clearance": plan_clearance,
         }
         return executed / self._u_max, info
 
-    def _solve_qp(self, s: Any, proposed: NDArray[np.float64]) -> tuple[Any, ...]:
-        """Solve on the QP path (the CLF row, or an explicit ``backend``).
+    def _states(self, s: Any) -> Any:
+        return None if self.layer is None or self.layer.predictors is None else (lambda i: s)
+
+    def _solve_qp(self, s: Any, proposed: NDArray[np.float64]) -> tuple[tuple[Any, Any], float, float]:
+        """Solve on the QP path (the CLF row, or an explicit ``backend``) for the engine's ``given``.
 
         Returns:
-            ``(executed, ok, slack, min h, active rows, status, fallback)``.
+            ``((u (1, 2), ok (1,)), slack δ, solve time [s])``; u is NaN where the QP failed (the engine then
+            falls back).
         """
+        assert self.controller is not None
         n_barriers = s.obstacle_radii.shape[0] + (0 if s.walls is None else len(s.walls))
         if n_barriers > self.controller.max_barriers:
             self._ensure_capacity(n_barriers)
         res = self.controller.solve(s.robot, s.goal, s.obstacle_positions, s.obstacle_velocities,
                                     s.obstacle_radii, proposed, s.walls)
-        self.solve_stats.add(res.solve_time)
-        fallback = ""
-        if res.ok:
-            executed = res.u
-        else:
-            if self.on_infeasible == "raise":
-                raise InfeasibleQPError(f"safety QP {res.status.value} at t = {s.time:.2f} s")
-            executed, fallback = self._fallback(s, res)
-        return (executed, res.ok, float(res.delta) if res.ok else float("nan"),
-                float(res.h.min()) if res.h.size else float("inf"), res.active, res.status.value, fallback)
-
-    def _fallback(self, s: Any, res: QPResult) -> tuple[NDArray[np.float64], str]:
-        if self.on_infeasible == "brake":
-            return np.zeros(2), "brake"
-        ctrl = self.controller
-        n_obs = len(s.obstacle_radii)
-        terms = ctrl.barriers(s.robot, s.obstacle_positions, s.obstacle_velocities, s.obstacle_radii, s.walls)
-        obstacles = BarrierTerms(terms.h[:n_obs], terms.Lfh[:n_obs], terms.Lgh[:n_obs], terms.dhdt[:n_obs])
-        walls = BarrierTerms(terms.h[n_obs:], terms.Lfh[n_obs:], terms.Lgh[n_obs:], terms.dhdt[n_obs:])
-        fb = maximin_action(obstacles, walls, self.params.controller.alpha, -self._u_max, self._u_max)
-        return fb.u, fb.kind
+        u = np.asarray(res.u, dtype=np.float64).reshape(1, 2) if res.ok else np.full((1, 2), np.nan)
+        return (u, np.array([bool(res.ok)])), float(res.delta) if res.ok else float("nan"), res.solve_time
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Filter ``action``, step the env with the safe action, and add the ``filter_*`` info."""

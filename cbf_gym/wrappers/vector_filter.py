@@ -10,7 +10,6 @@ executed input and ``filter_*`` info equal those of ``SafetyFilter`` on the same
 
 from __future__ import annotations
 
-import copy
 import time
 from typing import Any
 
@@ -21,8 +20,8 @@ from numpy.typing import NDArray
 
 from cbf_gym.control.batched_fallback import FALLBACK_NAMES
 from cbf_gym.control.batched_filter import BatchedCBFQP
-from cbf_gym.control.batched_horizon import decide_batch
-from cbf_gym.control.horizon_layer import HorizonLayer
+from cbf_gym.control.engine import FilterEngine
+from cbf_gym.control.horizon_layer import PLAN_KINDS, HorizonLayer
 from cbf_gym.control.predict import Predictor
 from cbf_gym.core.certificates import Walls
 from cbf_gym.params import Params
@@ -35,6 +34,9 @@ __all__ = ["VectorSafetyFilter"]
 STEP_KEYS = ("filter_proposed", "filter_executed", "filter_correction", "filter_intervened", "filter_slack",
              "filter_min_h", "filter_active", "filter_status", "filter_feasible", "filter_fallback", "filter_plan",
              "filter_plan_clearance")
+
+
+_PLAN_NAMES = np.array(PLAN_KINDS, dtype="<U8")
 
 
 def _frozen(a: NDArray[Any]) -> NDArray[Any]:
@@ -84,11 +86,11 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         intervention_penalty: Subtracted from the reward of every intervened step.
         intervention_threshold: Correction above which a step is an intervention.
         horizon: T [s] of the horizon-aware layer, as :class:`~cbf_gym.SafetyFilter`'s (default
-            ``params.horizon.horizon``; ``0`` is the one-step filter). The layer runs per world (one
-            :class:`~cbf_gym.control.horizon_layer.HorizonLayer` each, its state and predictor): the common
-            case, the QP's answer verified, is one batched pass over all worlds
-            (:func:`~cbf_gym.control.batched_horizon.decide_batch`); the rare search runs per world.
-        predictor: The layer's obstacle predictor (deep-copied per world; default the env's rule).
+            ``params.horizon.horizon``; ``0`` is the one-step filter). One compiled call decides every world
+            (:class:`~cbf_gym.control.horizon_layer.HorizonLayer`: verification, search and backup per world
+            inside the kernel, each world with its own verified plan).
+        predictor: A user obstacle predictor (deep-copied per world, run in Python; default the env's rule,
+            compiled).
 
     Example:
         >>> import gymnasium as gym
@@ -155,13 +157,17 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         self.horizon = self.params.horizon.horizon
         self.on_infeasible = on_infeasible
         self.intervention_penalty = float(intervention_penalty)
-        self.kernel = BatchedCBFQP(self.params, barrier=barrier, clf=clf, margin=margin, sampled_data=sampled_data,
-                                   on_infeasible="none" if on_infeasible == "raise" else on_infeasible)
         n = self.num_envs
-        self.layers: list[HorizonLayer] | None = None
+        self.layer: HorizonLayer | None = None
         if self.params.horizon.steps(base.sim.dt):
-            self.layers = [HorizonLayer(self.params, copy.deepcopy(predictor)) for _ in range(n)]
-        self._u_max = self.kernel.u_max
+            self.layer = HorizonLayer(self.params, n, predictor)
+        engine_fallback = "none" if on_infeasible == "raise" else on_infeasible
+        # the CLF row runs on the batched numpy QP, whose answers the engine takes for the same rows
+        self.kernel = (BatchedCBFQP(self.params, barrier=barrier, clf=True, margin=margin, sampled_data=sampled_data,
+                                    on_infeasible="none") if clf else None)
+        self.engine = FilterEngine(self.params, n, barrier=barrier, margin=margin, sampled_data=sampled_data,
+                                   on_infeasible=engine_fallback, layer=self.layer)
+        self._u_max = np.array([self.params.robot.v_max, self.params.robot.omega_max])
         mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self._mode = mode if isinstance(mode, AutoresetMode) else AutoresetMode(mode)
         self.solve_stats = SolveTimeStats()
@@ -176,9 +182,8 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
     def _reset_episodes(self, rows: NDArray[np.bool_]) -> None:
         for arr in (self._steps, self._interventions, self._infeasible, self._unverified, self._correction_sum):
             arr[rows] = 0
-        if self.layers is not None:
-            for i in np.flatnonzero(rows).tolist():
-                self.layers[i].reset()
+        if self.layer is not None and rows.any():
+            self.layer.reset(rows)
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
@@ -231,36 +236,40 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         proposed = self._proposals(actions)
         t0 = time.perf_counter()
         batch = self._read()
-        res = self.kernel.solve(batch, proposed)
-        self.solve_stats.add(time.perf_counter() - t0)
         live = ~self._autoreset
+        given, delta = None, None
+        if self.kernel is not None:
+            qp = self.kernel.solve(batch, proposed)
+            given, delta = (qp.u, qp.ok), qp.delta
+        res = self.engine.step(batch, proposed, live=live, given=given,
+                               states=None if self.layer is None else (lambda i: self._state(batch, i)))
+        self.solve_stats.add(time.perf_counter() - t0)
         if self.on_infeasible == "raise" and (~res.ok & live).any():
             bad = np.flatnonzero(~res.ok & live).tolist()
             raise InfeasibleQPError(f"safety QP infeasible in worlds {bad}")
-        executed = res.u
+        executed = res.u.copy()
         n = self.num_envs
-        plan = np.full(n, "none", dtype="<U8")
-        clearance = np.full(n, np.nan)
-        if self.layers is not None:
-            executed = executed.copy()
-            rows = np.flatnonzero(live)
-            out, kinds, clear = decide_batch([self.layers[i] for i in rows.tolist()],
-                                             [self._state(batch, i) for i in rows.tolist()], proposed[rows],
-                                             executed[rows])
-            executed[rows], plan[rows], clearance[rows] = out, kinds, clear
+        if self.layer is not None:
+            plan = _PLAN_NAMES[res.kind]
+            plan[~live] = "none"
+            clearance = np.where(live, res.clearance, np.nan)
+        else:
+            plan, clearance = np.full(n, "none", dtype="<U8"), np.full(n, np.nan)
         correction = np.hypot(executed[:, 0] - proposed[:, 0], executed[:, 1] - proposed[:, 1])
         with np.errstate(invalid="ignore"):
-            slack = np.where(res.ok, res.delta, np.nan)
+            slack = np.where(res.ok, 0.0 if delta is None else delta, np.nan)
+        active = res.active.copy()
+        active[res.shortcut] = False
         info = {
             "filter_proposed": proposed,
             "filter_executed": executed,
             "filter_correction": correction,
             "filter_intervened": correction > self.params.controller.intervention_threshold,
             "filter_slack": slack,
-            "filter_min_h": res.min_h,
-            "filter_active": res.active,
+            "filter_min_h": res.min_h.copy(),
+            "filter_active": active,
             "filter_status": np.where(res.ok, "solved", "infeasible"),
-            "filter_feasible": res.ok,
+            "filter_feasible": res.ok.copy(),
             "filter_fallback": FALLBACK_NAMES[res.fallback],
             "filter_plan": plan,
             "filter_plan_clearance": clearance,

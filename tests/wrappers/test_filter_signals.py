@@ -87,7 +87,7 @@ def test_compiled_default_path_equals_the_qp_solver_path(level, horizon):
     """The default pure filter (compiled one-world kernel) answers as the daqp QP path does, fallback included."""
     fast = SafetyFilter(gym.make("cbf_gym/UnicycleNav-v0", level=level), horizon=horizon)
     ref = SafetyFilter(gym.make("cbf_gym/UnicycleNav-v0", level=level), horizon=horizon, backend="daqp")
-    assert fast._scalar is not None and ref._scalar is None
+    assert not fast.qp_path and ref.qp_path
     rng = np.random.default_rng(level)
     infeasible = 0
     for episode in range(4):

@@ -8,7 +8,7 @@ import pytest
 
 import cbf_gym
 from agents.policies import CLFPolicy
-from cbf_gym import SafetyFilter
+from cbf_gym import CLFCBFQP, SafetyFilter
 from cbf_gym.control.fallback import worst_condition
 from cbf_gym.control.simulation import simulate
 from cbf_gym.params import Params
@@ -177,7 +177,8 @@ def test_maximin_fallback_is_never_worse_than_braking():
         s = env.unwrapped.safety_state()
         _, info = env.filter(np.zeros(2))
         if not info["filter_feasible"]:
-            terms = env.controller.barriers(s.robot, s.obstacle_positions, s.obstacle_velocities, s.obstacle_radii)
+            terms = CLFCBFQP(env.params).barriers(s.robot, s.obstacle_positions, s.obstacle_velocities,
+                                                  s.obstacle_radii)
             alpha = env.params.controller.alpha
             assert worst_condition(info["filter_executed"], terms, alpha) >= worst_condition(np.zeros(2), terms, alpha)
             checked += 1

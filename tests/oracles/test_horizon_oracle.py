@@ -1,4 +1,4 @@
-"""Horizon-layer kernels: rollouts, the verifier's lower bound, batching, the predictor, HorizonParams."""
+"""The horizon layer's numpy oracles: rollouts, the verifier's lower bound, batching, the predictor, HorizonParams."""
 
 import math
 
@@ -9,9 +9,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import cbf_gym
-from cbf_gym.control.horizon import backup_library, body_centres, plan_clearance, track_clearance
-from cbf_gym.control.horizon_layer import HorizonLayer
-from cbf_gym.control.predict import (
+from cbf_gym.core.dynamics import robot_centre, step_exact
+from cbf_gym.params import HorizonParams, Params
+from cbf_gym.safety_state import SafetyBatch, SafetyState
+from oracles.horizon import backup_library, body_centres, plan_clearance, track_clearance
+from oracles.horizon_layer import HorizonLayer
+from oracles.predict import (
     REFLECT,
     REVERSE,
     STOP,
@@ -20,9 +23,6 @@ from cbf_gym.control.predict import (
     nominal_velocity,
     predict_tracks,
 )
-from cbf_gym.core.dynamics import robot_centre, step_exact
-from cbf_gym.params import HorizonParams, Params
-from cbf_gym.safety_state import SafetyBatch, SafetyState
 
 DT, L, R = 0.1, 0.15, 0.25
 
@@ -217,7 +217,7 @@ def test_layer_keeps_the_qp_answer_when_it_verifies_and_overrides_a_doomed_one()
 
 @pytest.mark.parametrize("walls", [True, False])
 def test_single_plan_fast_path_equals_the_batched_kernel(walls):
-    from cbf_gym.control.horizon import single_plan_clearance
+    from oracles.horizon import single_plan_clearance
 
     backups, _ = backup_library(HorizonParams(), 2.0, 1.5, DT, 19)
     bq, bdev = body_centres(backups, DT, L)

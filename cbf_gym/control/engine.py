@@ -1,0 +1,231 @@
+"""The filter engine: one compiled call per step for N worlds — one-step QP, fallback, horizon layer.
+
+``SafetyFilter`` (N = 1) and ``VectorSafetyFilter`` (N worlds) are thin faces of :class:`FilterEngine`. Per step it
+makes one Python → numba call, :func:`engine_kernel`, which for every live world
+
+1. assembles the barrier rows of obstacles and walls with their sampled-data tightening and solves the exact
+   2-variable QP (:func:`cbf_gym.control.compiled_filter._kernel`; the already-safe shortcut first), or takes
+   answers a caller solved elsewhere (the CLF row, daqp, OSQP: ``given``) for the *same* rows;
+2. replaces an infeasible QP's NaN answer by the fallback (the maximin input with the walls kept hard,
+   :mod:`cbf_gym.control.compiled_fallback`, or braking), and
+3. with a horizon layer, verifies, searches or backs up (:func:`cbf_gym.control.horizon_kernels.decide_kernel`).
+
+Buffers are allocated once per scene shape (N, M obstacles, W walls) and reused, so the N = 1 path allocates
+nothing N-shaped per step. The results are views of those buffers, valid until the next step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from cbf_gym.control.compiled_fallback import _maximin
+from cbf_gym.control.compiled_filter import _kernel, kernel_constants
+from cbf_gym.control.fallback import _EPS_REG
+from cbf_gym.control.horizon_kernels import KIND_NONE, LayerConsts, decide_kernel
+from cbf_gym.control.horizon_layer import HorizonLayer
+from cbf_gym.core.batched import point_bounds
+from cbf_gym.params import Params
+
+__all__ = ["FALLBACK_CODES", "EngineResult", "FilterEngine", "engine_kernel"]
+
+FALLBACK_CODES = {"fallback": 0, "brake": 1, "none": 2}  # what an infeasible world executes
+F64 = NDArray[np.float64]
+B = NDArray[np.bool_]
+_DUMMY_LAYER = LayerConsts(dt=0.1, lookahead=0.0, radius=0.0, margin=0.0, steps=2, chunk=1, search_backups=1)
+
+
+@njit(cache=True, nogil=True)
+def engine_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omask: B, normals: F64, offsets: F64,
+                  wmask: B, speeds: F64, boxes: F64, rebound: NDArray[np.int8], proposed: F64, live: B,
+                  given: bool, given_u: F64, given_ok: B, kparams: F64, metric: F64, on_infeasible: int,
+                  use_layer: bool, lc: LayerConsts, predict: bool, guard_unpredicted: bool,
+                  backups: F64, bq: NDArray[np.complex128], bdev: F64, grid: F64, Q: F64, plan_k: NDArray[np.int64],
+                  plan_pos: NDArray[np.int64], sticky: NDArray[np.int64], u: F64, ok: B, shortcut: B, active: B,
+                  min_h: F64, a_hat: F64, b_hat: F64, used: B, fallback: NDArray[np.int64], guard: B, answer: F64,
+                  track: NDArray[np.complex128], kind: NDArray[np.int8], clear: F64) -> None:
+    """One filter step of N worlds in place (see the module docstring); arguments as :class:`FilterEngine` holds them.
+
+    ``fallback`` gets 0 (none), 1 (maximin) or 2 (brake) per world; ``answer`` the one-step filter's input (the QP's
+    answer or its fallback) and ``u`` the executed one (the layer's choice, or ``answer`` without a layer).
+    """
+    n, m = radii.shape
+    _kernel(robot, positions, velocities, radii, omask, normals, offsets, wmask, proposed, kparams, metric, u, ok,
+            shortcut, active, min_h, a_hat, b_hat, used)
+    bad = np.empty(n, dtype=np.int64)
+    nbad = 0
+    atol = kparams[14]
+    for e in range(n):
+        fallback[e] = 0
+        if given:  # another back end's answer to the same rows
+            u[e, 0], u[e, 1] = given_u[e, 0], given_u[e, 1]
+            ok[e] = given_ok[e]
+            shortcut[e] = False
+            for j in range(a_hat.shape[1]):
+                active[e, j] = ok[e] and used[e, j] and a_hat[e, j, 0] * u[e, 0] + a_hat[e, j, 1] * u[e, 1] \
+                    - b_hat[e, j] <= atol
+        if not ok[e] and live[e]:
+            bad[nbad] = e
+            nbad += 1
+    if nbad:
+        if on_infeasible == 0:
+            _maximin(bad[:nbad], a_hat, b_hat, omask, wmask, kparams, _EPS_REG, u, fallback)
+        else:
+            for i in range(nbad):
+                e = bad[i]
+                if on_infeasible == 1 or a_hat.shape[1] == 0:
+                    u[e, 0], u[e, 1] = 0.0, 0.0
+                    fallback[e] = 2
+    for e in range(n):
+        answer[e, 0], answer[e, 1] = u[e, 0], u[e, 1]
+        kind[e] = KIND_NONE
+        clear[e] = math.nan
+        for j in range(m + offsets.shape[1]):
+            guard[e, j] = guard_unpredicted and j < m and omask[e, j] and math.isnan(speeds[e, j])
+    if use_layer and not (on_infeasible == 2 and nbad):  # "none": the face raises, no plan may move
+        decide_kernel(lc, robot, proposed, answer, ok, live, positions, velocities, radii, omask, speeds, boxes,
+                      rebound, normals, offsets, wmask, predict, track, a_hat, b_hat, guard, backups, bq, bdev, grid,
+                      Q, plan_k, plan_pos, sticky, u, kind, clear)
+
+
+@dataclass
+class EngineResult:
+    """One step of N worlds: views of the engine's buffers, valid until its next step.
+
+    Attributes:
+        u: Executed inputs (N, 2) [m/s, rad/s], finite.
+        answer: The one-step filter's inputs (N, 2): the QP's answers, or their fallbacks.
+        ok: The QP was solved (N,).
+        shortcut: The proposal satisfied every row and went through unsolved (N,).
+        active: Active barrier rows (N, M + W), obstacles then walls.
+        min_h: Smallest real barrier value (N,) [m² obstacles, m walls].
+        fallback: 0 none, 1 maximin, 2 brake (N,).
+        kind: Plan kinds as indices into :data:`~cbf_gym.control.horizon_kernels.PLAN_KINDS` (N,).
+        clearance: Predicted clearance of the executed plan (N,) [m] (NaN without a layer).
+        a_hat: The normalised barrier rows (N, M + W, 2).
+        b_hat: Their right-hand sides (N, M + W).
+    """
+
+    u: F64
+    answer: F64
+    ok: B
+    shortcut: B
+    active: B
+    min_h: F64
+    fallback: NDArray[np.int64]
+    kind: NDArray[np.int8]
+    clearance: F64
+    a_hat: F64
+    b_hat: F64
+
+
+class FilterEngine:
+    """The compiled filter of N worlds: one-step rows, exact QP, fallback and the horizon layer in one call.
+
+    Args:
+        params: Resolved parameters (the filter face's, after its overrides).
+        n_worlds: N.
+        barrier: ``"rear_axle"`` or ``"traditional"``.
+        margin: Extra clearance on every safe radius [m].
+        sampled_data: Tighten every row for the held control.
+        on_infeasible: ``"fallback"``, ``"brake"`` or ``"none"`` (NaN-free: the caller raises on ``ok`` False).
+        layer: The horizon layer (its plans are the engine's state), or ``None`` for the one-step filter.
+    """
+
+    def __init__(self, params: Params, n_worlds: int, *, barrier: str = "rear_axle", margin: float = 0.0,
+                 sampled_data: bool = True, on_infeasible: str = "fallback", layer: HorizonLayer | None = None) -> None:
+        if barrier not in ("rear_axle", "traditional"):
+            raise ValueError(f"barrier must be 'rear_axle' or 'traditional', got {barrier!r}")
+        if not math.isfinite(margin) or margin < 0:
+            raise ValueError(f"margin must be finite and >= 0, got {margin!r}")
+        if on_infeasible not in FALLBACK_CODES:
+            raise ValueError(f"on_infeasible must be one of {tuple(FALLBACK_CODES)}, got {on_infeasible!r}")
+        r, c = params.robot, params.controller
+        self.params, self.n, self.layer = params, int(n_worlds), layer
+        lookahead = r.lookahead if barrier == "rear_axle" else 0.0
+        speed, accel = point_bounds(lookahead, r.v_max, r.omega_max)
+        self.kparams, self.metric = kernel_constants(lookahead, r.radius + float(margin), speed, accel, params.sim.dt,
+                                                     c.alpha, bool(sampled_data), r.v_max, r.omega_max, c.Q)
+        self.on_infeasible = FALLBACK_CODES[on_infeasible]
+        self._shape: tuple[int, int] | None = None
+        self._no_given = (np.zeros((self.n, 2)), np.zeros(self.n, dtype=np.bool_))
+        self._all_live = np.ones(self.n, dtype=np.bool_)
+
+    def _buffers(self, m: int, w: int) -> None:
+        n, nr = self.n, m + w
+        s1 = self.layer.steps + 1 if self.layer is not None else 1
+        self._shape = (m, w)
+        self._u, self._answer = np.empty((n, 2)), np.empty((n, 2))
+        self._ok, self._shortcut = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+        self._active, self._used = np.empty((n, nr), dtype=np.bool_), np.empty((n, nr), dtype=np.bool_)
+        self._guard = np.empty((n, nr), dtype=np.bool_)
+        self._min_h, self._clear = np.empty(n), np.empty(n)
+        self._a_hat, self._b_hat = np.empty((n, nr, 2)), np.empty((n, nr))
+        self._fallback, self._kind = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int8)
+        self._track = np.empty((n, s1, m), dtype=np.complex128)
+        self._no_hints = (np.full((n, m), math.nan), np.full((n, m, 4), math.nan), np.zeros((n, m), dtype=np.int8))
+        self.result = EngineResult(self._u, self._answer, self._ok, self._shortcut, self._active, self._min_h,
+                                   self._fallback, self._kind, self._clear, self._a_hat, self._b_hat)
+
+    @property
+    def track(self) -> NDArray[np.complex128] | None:
+        """The last step's obstacle tracks (N, S + 1, M) [m] (``None`` without a layer)."""
+        return None if self.layer is None or self._shape is None else self._track
+
+    def step(self, batch: Any, proposed: F64, live: B | None = None, given: tuple[F64, B] | None = None,
+             states: Any = None) -> EngineResult:
+        """Filter N physical proposals against the worlds of ``batch``.
+
+        Args:
+            batch: A :class:`~cbf_gym.SafetyBatch` (or anything with its fields; float64, C-contiguous).
+            proposed: Physical proposals (N, 2) [m/s, rad/s], inside the input box.
+            live: Worlds to decide (default all); the others get the one-step answer and kind ``"none"``.
+            given: ``(u (N, 2), ok (N,))`` solved by another back end for the same rows (the CLF row, daqp, OSQP).
+            states: With a user predictor: ``states(i)``, world i's :class:`~cbf_gym.SafetyState`.
+
+        Returns:
+            The :class:`EngineResult` (views of reused buffers).
+        """
+        radii, offsets = batch.obstacle_radii, batch.wall_offsets
+        m, w = radii.shape[1], offsets.shape[1]
+        if self._shape != (m, w):
+            self._buffers(m, w)
+        live = self._all_live if live is None else live
+        speeds, boxes, rebound = batch.obstacle_speeds, batch.obstacle_boxes, batch.obstacle_rebound
+        if speeds is None:
+            speeds = self._no_hints[0]
+        if boxes is None:
+            boxes = self._no_hints[1]
+        if rebound is None:
+            rebound = self._no_hints[2]
+        layer = self.layer
+        use_layer = layer is not None
+        predict = True
+        if use_layer:
+            lc, guard_on = layer.consts, layer.guard_unpredicted
+            backups, bq, bdev, grid, q = layer.backups, layer._bq, layer._bdev, layer._grid, layer._q
+            plan_k, plan_pos, sticky = layer.plan_k, layer.plan_pos, layer.sticky
+            if layer.predictors is not None:
+                predict = False
+                layer.user_tracks(batch, live, states, self._track)
+        else:
+            lc, guard_on, backups, bq, bdev, grid, q = _DUMMY_LAYER, False, *_NO_LAYER
+            plan_k = plan_pos = sticky = _NO_STATE
+        gu, gok = self._no_given if given is None else given
+        engine_kernel(batch.robot, batch.obstacle_positions, batch.obstacle_velocities, radii, batch.obstacle_mask,
+                      batch.wall_normals, offsets, batch.wall_mask, speeds, boxes, rebound, proposed, live,
+                      given is not None, gu, gok, self.kparams, self.metric, self.on_infeasible, use_layer, lc, predict,
+                      guard_on, backups, bq, bdev, grid, q, plan_k, plan_pos, sticky, self._u, self._ok,
+                      self._shortcut, self._active, self._min_h, self._a_hat, self._b_hat, self._used, self._fallback,
+                      self._guard, self._answer, self._track, self._kind, self._clear)
+        return self.result
+
+
+_NO_LAYER = (np.zeros((1, 1, 2)), np.zeros((1, 2), dtype=np.complex128), np.zeros((1, 1)), np.zeros((1, 2)),
+             np.eye(2))
+_NO_STATE = np.zeros(1, dtype=np.int64)

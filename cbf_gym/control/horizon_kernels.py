@@ -1,0 +1,266 @@
+"""The horizon layer's kernels, compiled (numba) over N worlds: prediction, verification, search, backup.
+
+One implementation of each formula (the numpy versions are the tests' oracles, ``tests/oracles/``):
+
+* **prediction** (:func:`predict_world`): the env's sampled-motion rule — one velocity held over each step,
+  events (a wall, the end of a ping-pong or stopping segment) landing exactly on step ends — from each obstacle's
+  position, the velocity it holds over the coming step and its motion hints (nominal speed, the box its centre
+  stays in, what it does on the box's boundary). Without hints, or for a motion no rule covers (NaN speed): the
+  reported velocity, reflected by the walls.
+* **verification** (:func:`plan_clearance`): a lower bound on the clearance of a plan (a first input held one
+  step, then a backup manoeuvre): per step the exact closest approach of the chord between the relative
+  positions at the step's ends, less the arc's largest deviation from its chord, L·|ω·dt|/8; walls are linear
+  in the centre, so their minimum over a chord is at an end. With a ``cutoff`` the scan stops as soon as the
+  running minimum falls below it (the result is then a bound that is already below the cutoff).
+* **the decision** (:func:`decide_kernel`): per world (1) the QP's answer followed by the backup that verified
+  last, else by any of the K backups; (2) else a search over a grid of first inputs led by the proposal, nearest
+  the proposal in the Q-norm first, in three passes (the ``search_chunk`` nearest with the ``search_backups``
+  backups that came closest for the QP's answer; the rest of the grid with those; the ``search_chunk // 2``
+  nearest with every backup); (3) else the next step of the last verified plan, if it still verifies; (4) else
+  the QP's answer when it was solved (the paper's one-step filter), or the tried input with the largest
+  predicted clearance.
+
+**Obstacles the prediction cannot reproduce** (``guard`` rows: a NaN speed hint, i.e. waypoint loops, multi-point
+paths and user-defined models): whenever the one-step QP is feasible, every input the layer executes also satisfies
+those obstacles' one-step barrier rows (the rows the QP was solved with). A searched input or a backup step that
+violates one is not taken; the QP's answer always satisfies them. So for such an obstacle the executed input lies in
+the paper's filter's safe set whenever that set is not empty, whatever the prediction said.
+
+The body-frame trick: the unicycle is SE(2)-equivariant, so a fixed input sequence driven from pose (p, θ) has its
+centres at ``p + e^{iθ}·q``, ``q`` the centres from the origin, computed once per backup (:func:`body_centres`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from cbf_gym.control.plan_geometry import plan_clearance, remaining_clearance
+from cbf_gym.control.predict import predict_world
+
+__all__ = [
+    "KIND_BACKUP",
+    "KIND_NONE",
+    "KIND_QP",
+    "KIND_SEARCHED",
+    "PLAN_KINDS",
+    "LayerConsts",
+    "decide_kernel",
+]
+
+PLAN_KINDS = ("qp", "searched", "backup", "none")
+KIND_QP, KIND_SEARCHED, KIND_BACKUP, KIND_NONE = 0, 1, 2, 3
+GUARD_TOL = 1e-7  # [row units] a guarded row counts as satisfied down to this (the QP's answers hold it to ~1e-9)
+
+F64 = NDArray[np.float64]
+C128 = NDArray[np.complex128]
+
+
+class LayerConsts(NamedTuple):
+    """The layer's scalar parameters, typed, built once from :class:`~cbf_gym.params.Params`.
+
+    Attributes:
+        dt: Control period [s].
+        lookahead: l, rear axle to robot centre [m].
+        radius: Robot radius [m].
+        margin: Smallest predicted clearance of a verified plan [m].
+        steps: Horizon S [steps].
+        chunk: Candidates of the search's first pass [count].
+        search_backups: Backups tried after each candidate of the first two passes [count].
+    """
+
+    dt: float
+    lookahead: float
+    radius: float
+    margin: float
+    steps: int
+    chunk: int
+    search_backups: int
+
+
+# ---------------------------------------------------------------------------------------------- the decision
+@njit(cache=True, nogil=True, inline="always")
+def _guarded(a_hat: F64, b_hat: F64, guard: NDArray[np.bool_], v: float, w: float) -> bool:
+    """Whether (v, ω) satisfies every guarded one-step barrier row ``â·u ≥ b̂`` (to :data:`GUARD_TOL`)."""
+    for r in range(b_hat.shape[0]):
+        if guard[r] and a_hat[r, 0] * v + a_hat[r, 1] * w - b_hat[r] < -GUARD_TOL:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _stable_order(keys: F64, out: NDArray[np.int64]) -> None:
+    """Indices sorting ``keys`` ascending, ties in index order (insertion sort: the arrays are short)."""
+    n = keys.shape[0]
+    for i in range(n):
+        out[i] = i
+    for i in range(1, n):
+        j = i
+        idx = out[i]
+        while j > 0 and keys[out[j - 1]] > keys[idx]:
+            out[j] = out[j - 1]
+            j -= 1
+        out[j] = idx
+
+
+@njit(cache=True, nogil=True)
+def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved: NDArray[np.bool_],
+                  live: NDArray[np.bool_], positions: F64, velocities: F64, radii: F64, omask: NDArray[np.bool_],
+                  speeds: F64, boxes: F64, rebound: NDArray[np.int8], normals: F64, offsets: F64,
+                  wmask: NDArray[np.bool_], predict: bool, track: C128, a_hat: F64, b_hat: F64,
+                  guard: NDArray[np.bool_], backups: F64, bq: C128, bdev: F64, grid: F64, Q: F64,
+                  plan_k: NDArray[np.int64], plan_pos: NDArray[np.int64], sticky: NDArray[np.int64], out_u: F64,
+                  out_kind: NDArray[np.int8], out_clear: F64) -> None:
+    """The layer's step for N worlds (see the module docstring); state and outputs are written in place.
+
+    Args:
+        c: The layer's constants.
+        pose: Rear-axle poses (N, 3) [m, m, rad].
+        proposed: The policies' proposals (N, 2) [m/s, rad/s].
+        answer: The one-step QP's answers, or their fallbacks where the QP was infeasible (N, 2).
+        solved: The QP was solved (N,).
+        live: Worlds to decide (N,); the others are left as they are.
+        positions: Obstacle centres (N, M, 2) [m].
+        velocities: Obstacle velocities held over the coming step (N, M, 2) [m/s].
+        radii: Obstacle radii (N, M) [m].
+        omask: Real obstacle columns (N, M).
+        speeds: Nominal-speed hints (N, M) [m/s] (NaN: unknown).
+        boxes: Centre-box hints (N, M, 4) [m] (NaN rows: unknown).
+        rebound: Rebound hints (N, M).
+        normals: Wall normals (N, W, 2).
+        offsets: Wall offsets (N, W) [m].
+        wmask: Real wall rows (N, W).
+        predict: Predict the tracks here (``False``: ``track`` holds a caller's prediction).
+        track: Obstacle centres at the S + 1 step ends (N, S + 1, M) [m]; written when ``predict``.
+        a_hat: The one-step QP's normalised rows (N, R, 2), obstacles then walls.
+        b_hat: Their right-hand sides (N, R).
+        guard: Rows every executed input must satisfy when the QP was solved (N, R).
+        backups: Backup input sequences (K, S − 1, 2).
+        bq: Their body-frame centres (K, S) (:func:`body_centres`).
+        bdev: Their deviations (K, S − 1) [m].
+        grid: Candidate first inputs of the search (G, 2).
+        Q: Tracking weight (2, 2) of the search's nearness.
+        plan_k: Backup index of each world's verified plan, −1 for none (N,); updated.
+        plan_pos: Next step of that plan (N,); updated.
+        sticky: The backup that verified last (N,); updated.
+        out_u: Executed inputs (N, 2).
+        out_kind: :data:`KIND_QP`, :data:`KIND_SEARCHED`, :data:`KIND_BACKUP` or :data:`KIND_NONE` (N,).
+        out_clear: Predicted clearance of the executed plan (N,) [m].
+    """
+    n = pose.shape[0]
+    nk = bq.shape[0]
+    ng = grid.shape[0]
+    dt, lk, rad, margin = c.dt, c.lookahead, c.radius, c.margin
+    n_near = min(c.chunk, ng + 1)
+    n_last = min(max(1, c.chunk // 2), ng + 1)
+    n_top = min(c.search_backups, nk)
+    clear = np.empty(nk)
+    neg = np.empty(nk)
+    top = np.empty(nk, dtype=np.int64)
+    every = np.arange(nk)
+    cands = np.empty((ng + 1, 2))
+    dist = np.empty(ng + 1)
+    order = np.empty(ng + 1, dtype=np.int64)
+    reach = np.empty(radii.shape[1])
+    for e in range(n):
+        if not live[e]:
+            continue
+        tr = track[e]
+        if predict:
+            predict_world(positions[e], velocities[e], radii[e], omask[e], speeds[e], boxes[e], rebound[e],
+                          normals[e], offsets[e], wmask[e], dt, tr)
+        for j in range(reach.shape[0]):
+            reach[j] = radii[e, j] + rad
+        om, nw, of, wm = omask[e], normals[e], offsets[e], wmask[e]
+        x, y, th = pose[e, 0], pose[e, 1], pose[e, 2]
+        av, aw = answer[e, 0], answer[e, 1]
+        # 1. the QP's answer followed by the backup that verified last, then by each of the K
+        k0 = sticky[e]
+        c1 = plan_clearance(x, y, th, av, aw, bq[k0], bdev[k0], tr, reach, om, nw, of, wm, dt, lk, rad, -math.inf)
+        if c1 >= margin:
+            out_u[e, 0], out_u[e, 1] = av, aw
+            out_kind[e], out_clear[e] = KIND_QP, c1
+            plan_k[e], plan_pos[e] = k0, 0
+            continue
+        kb = 0
+        for k in range(nk):
+            clear[k] = plan_clearance(x, y, th, av, aw, bq[k], bdev[k], tr, reach, om, nw, of, wm, dt, lk, rad,
+                                      -math.inf)
+            if clear[k] > clear[kb]:
+                kb = k
+        if clear[kb] >= margin:
+            out_u[e, 0], out_u[e, 1] = av, aw
+            out_kind[e], out_clear[e] = KIND_QP, clear[kb]
+            plan_k[e], plan_pos[e], sticky[e] = kb, 0, kb
+            continue
+        # 2. the search: the proposal, then the grid, nearest the proposal first
+        for k in range(nk):
+            neg[k] = -clear[k]
+        _stable_order(neg, top)
+        pv, pw = proposed[e, 0], proposed[e, 1]
+        cands[0, 0], cands[0, 1] = pv, pw
+        cands[1:] = grid
+        for i in range(ng + 1):
+            d0, d1 = cands[i, 0] - pv, cands[i, 1] - pw
+            dist[i] = d0 * Q[0, 0] * d0 + d0 * Q[0, 1] * d1 + d1 * Q[1, 0] * d0 + d1 * Q[1, 1] * d1
+        _stable_order(dist, order)
+        guarded = solved[e]
+        best_v, best_w, best_c, best_k = av, aw, clear[kb], kb
+        found = False
+        for phase in range(3):
+            lo, hi = (0, n_near) if phase == 0 else ((n_near, ng + 1) if phase == 1 else (0, n_last))
+            ks = top[:n_top] if phase < 2 else every
+            for i in range(lo, hi):
+                cv, cw = cands[order[i], 0], cands[order[i], 1]
+                if guarded and not _guarded(a_hat[e], b_hat[e], guard[e], cv, cw):
+                    continue
+                cmax, kmax = -math.inf, -1
+                for kk in ks:
+                    # a solved QP's answer is the fallback, so only "verified or not" matters there
+                    cut = max(margin if guarded else best_c, cmax)
+                    cc = plan_clearance(x, y, th, cv, cw, bq[kk], bdev[kk], tr, reach, om, nw, of, wm, dt, lk, rad,
+                                        cut)
+                    if cc > cmax:
+                        cmax, kmax = cc, kk
+                if cmax >= margin:
+                    out_u[e, 0], out_u[e, 1] = cv, cw
+                    out_kind[e], out_clear[e] = KIND_SEARCHED, cmax
+                    plan_k[e], plan_pos[e], sticky[e] = kmax, 0, kmax
+                    found = True
+                    break
+                if not guarded and cmax > best_c:
+                    best_v, best_w, best_c, best_k = cv, cw, cmax, kmax
+            if found:
+                break
+        if found:
+            continue
+        # 3. the rest of the last verified plan, if it still verifies
+        pk, pp = plan_k[e], plan_pos[e]
+        has_plan = pk >= 0 and pp < backups.shape[1]
+        c_plan = -math.inf
+        if has_plan:
+            c_plan = remaining_clearance(x, y, th, backups[pk], pp, tr, reach, om, nw, of, wm, dt, lk, rad)
+            uv, uw = backups[pk, pp, 0], backups[pk, pp, 1]
+            if c_plan >= margin and (not guarded or _guarded(a_hat[e], b_hat[e], guard[e], uv, uw)):
+                out_u[e, 0], out_u[e, 1] = uv, uw
+                out_kind[e], out_clear[e] = KIND_BACKUP, c_plan
+                plan_pos[e] = pp + 1
+                continue
+        # 4. no verified plan: the solved QP's answer (the one-step filter), else the best tried input
+        out_kind[e] = KIND_NONE
+        if guarded:
+            out_u[e, 0], out_u[e, 1] = av, aw
+            out_clear[e] = clear[kb]
+            plan_k[e], plan_pos[e], sticky[e] = kb, 0, kb
+        elif has_plan and c_plan > best_c:
+            out_u[e, 0], out_u[e, 1] = backups[pk, pp, 0], backups[pk, pp, 1]
+            out_clear[e] = c_plan
+            plan_pos[e] = pp + 1
+        else:
+            out_u[e, 0], out_u[e, 1] = best_v, best_w
+            out_clear[e] = best_c
+            plan_k[e], plan_pos[e], sticky[e] = best_k, 0, best_k
