@@ -32,7 +32,8 @@ from agents.sweep import describe_signals
 __all__ = ["collect", "main", "record_from_run"]
 
 _TRAIN_KEYS = ("train_steps", "train_episodes", "train_collisions", "train_collisions_with_all_qps_feasible",
-               "train_infeasible_steps", "train_intervention_rate", "wall_time_s", "steps_per_s")
+               "train_infeasible_steps", "train_intervention_rate", "wall_time_s", "steps_per_s",
+               "lagrangian_lambda_final", "lagrangian_lambda_max")
 
 
 def _tags(config: dict[str, Any]) -> dict[str, Any]:

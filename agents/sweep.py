@@ -75,6 +75,8 @@ def describe_signals(kw: dict[str, Any]) -> str:
         'indicator(p=0.1)+observe'
         >>> describe_signals({"residual": "clf", "correction_penalty": 1.0, "penalty_ramp": [0.1, 0.5]})
         'residual(clf,0.5)+correction(k=1.0)+ramp(0.1-0.5)'
+        >>> describe_signals({"constraint": "intervention:0.10", "observe_filter": True})
+        'constraint(intervention<=0.10)+observe'
     """
     parts = []
     if kw.get("residual"):
@@ -83,6 +85,9 @@ def describe_signals(kw: dict[str, Any]) -> str:
         parts.append(f"indicator(p={kw['intervention_penalty']})")
     if kw.get("correction_penalty"):
         parts.append(f"correction(k={kw['correction_penalty']})")
+    if kw.get("constraint"):
+        signal, _, limit = str(kw["constraint"]).partition(":")
+        parts.append(f"constraint({signal}<={limit})")
     if kw.get("penalty_ramp"):
         parts.append("ramp({:g}-{:g})".format(*kw["penalty_ramp"]))
     if kw.get("observe_filter"):
@@ -125,9 +130,9 @@ def grid_trials(base: dict[str, Any], axes: dict[str, Sequence[Any]]) -> tuple[l
 
 
 _SIGNALS = ("intervention_penalty", "correction_penalty", "penalty_ramp", "observe_filter", "store_executed",
-            "residual", "residual_scale")
+            "residual", "residual_scale", "constraint", "lagrangian_lr")
 _CHECKED = ("algo", "filtered", "timesteps", "n_envs", "intervention_penalty", "correction_penalty",
-            "observe_filter", "store_executed", "horizon", "penalty_ramp")
+            "observe_filter", "store_executed", "horizon", "penalty_ramp", "constraint", "lagrangian_lr")
 
 
 try:  # ray is the optional `cluster` extra; without it this module imports but cannot run a sweep

@@ -6,7 +6,7 @@ Usage::
         --timesteps 100000 --seed 0 --out runs/ppo_filter_s0 [--env-kwargs level=1 max_speed=0.25] \
         [--intervention-penalty 0.1] [--correction-penalty 0.1] [--observe-filter] [--store-executed] \
         [--horizon 3.0] [--penalty-ramp 0.25 0.5] [--n-envs 1] [--subproc | --vectorized] \
-        [--set learning_rate=1e-4 --set n_steps=512]
+        [--set learning_rate=1e-4 --set n_steps=512] [--constraint intervention:0.10 [--lagrangian-lr 0.1]]
 
 Training signals (all off by default): ``--intervention-penalty p`` subtracts p on every intervened step (the
 filter's indicator penalty); ``--correction-penalty k`` subtracts k·‖u_exec − u_prop‖ (physical units);
@@ -16,13 +16,16 @@ stores the executed action in the replay buffer (:class:`agents.buffers.Executed
 filter's own default). ``--penalty-ramp START END`` warms the penalties up: 0 before START, linear to full weight
 at END (fractions of ``--timesteps``), so the policy learns to reach the goal before it learns to avoid the filter.
 ``--residual clf`` learns a residual on the nominal NavigationPolicy (:mod:`agents.residual`); evaluate such a
-model with ``agents.evaluate --residual clf``.
+model with ``agents.evaluate --residual clf``. ``--constraint SIGNAL:D`` (``collision``, ``intervention`` or
+``correction``) learns a Lagrange multiplier for the per-episode cost limit D (:mod:`agents.lagrangian`, which
+defines the units; ``--lagrangian-lr`` its dual-ascent step).
 
 Writes into ``--out``: ``config.yaml`` (everything resolved), ``model.zip`` (final), ``best_model.zip``
 (best on the fixed evaluation seeds), ``checkpoints/``, ``monitor/`` (SB3 Monitor CSVs with the
 filter's episode keys), ``progress.csv`` and TensorBoard events (SB3 logger), ``episodes.csv`` (one
 row per training episode: return, success, cost, collisions, intervention rate, ...), ``eval.csv`` and
-``summary.json`` (training-wide collision and intervention totals plus the final evaluation).
+``summary.json`` (training-wide collision and intervention totals plus the final evaluation) and, with
+``--constraint``, ``lagrangian.csv`` (λ and the mean episode cost at every update).
 """
 
 from __future__ import annotations
@@ -114,6 +117,8 @@ def check_options(
     store_executed: bool = False,
     horizon: float | None = None,
     penalty_ramp: Sequence[float] | None = None,
+    constraint: str | None = None,
+    lagrangian_lr: float | None = None,
 ) -> None:
     """Raise ``ValueError`` naming the flag for options :func:`train` rejects (cheap: builds nothing)."""
     if algo not in ALGOS:
@@ -143,6 +148,12 @@ def check_options(
         check_ramp(*(float(v) for v in penalty_ramp))
         if not (intervention_penalty or correction_penalty):
             raise ValueError("--penalty-ramp needs a penalty to ramp (--correction-penalty or --intervention-penalty)")
+    if constraint is not None or lagrangian_lr is not None:
+        from agents.lagrangian import check_lagrangian_lr, parse_constraint
+
+        check_lagrangian_lr(lagrangian_lr, constraint)
+        if constraint is not None and parse_constraint(constraint).needs_filter and not filtered:
+            raise ValueError(f"--constraint {constraint} needs the filter (--filter on); without it use collision:D")
 
 
 def _vector_env(env_id: str, n_envs: int, seed: int, filtered: bool, filter_kwargs: dict[str, Any] | None,
@@ -200,6 +211,8 @@ def train(
     penalty_ramp: Sequence[float] | None = None,
     residual: str | None = None,
     residual_scale: float | None = None,
+    constraint: str | None = None,
+    lagrangian_lr: float | None = None,
 ) -> dict[str, Any]:
     """Train one agent; see the module docstring for what lands in ``out``.
 
@@ -237,6 +250,9 @@ def train(
             ``vectorized``.
         residual_scale: The residual's largest magnitude per component [normalised action units] (``None``:
             :data:`agents.residual.DEFAULT_SCALE`).
+        constraint: ``SIGNAL:D``, a per-episode cost limit learned with a Lagrange multiplier
+            (:mod:`agents.lagrangian`); ``None``: off.
+        lagrangian_lr: The multiplier's dual-ascent step (``None``: :data:`agents.lagrangian.DEFAULT_LR`).
 
     Returns:
         The run summary (also written to ``out/summary.json``).
@@ -255,7 +271,7 @@ def train(
     from agents.evaluate import evaluate, summarise
 
     check_options(algo, filtered, timesteps, n_envs, intervention_penalty, correction_penalty, observe_filter,
-                  store_executed, horizon, penalty_ramp)
+                  store_executed, horizon, penalty_ramp, constraint, lagrangian_lr)
     validate_env_id(env_id)
     if residual is not None:
         from agents.residual import BASES, DEFAULT_SCALE
@@ -284,11 +300,18 @@ def train(
         observe_filter=observe_filter, store_executed=store_executed, horizon=horizon,
         penalty_ramp=None if penalty_ramp is None else [float(v) for v in penalty_ramp],
         residual=residual, residual_scale=float(residual_scale) if residual else None,
-        n_envs=n_envs, subproc=subproc, vectorized=vectorized, threads=threads,
+        constraint=None, lagrangian_lr=None, n_envs=n_envs, subproc=subproc, vectorized=vectorized, threads=threads,
         eval_freq=eval_freq, eval_episodes=eval_episodes, eval_seed=eval_seed,
         env_kwargs={k: _plain(v) for k, v in (env_kwargs or {}).items()},
         hyperparameters=hp, monitor_keys=list(MONITOR_KEYS),
     )
+    lagrangian = None
+    if constraint is not None:
+        from agents.lagrangian import DEFAULT_LR, parse_constraint
+
+        lagrangian = parse_constraint(constraint)
+        config["constraint"] = lagrangian.spec
+        config["lagrangian_lr"] = float(DEFAULT_LR if lagrangian_lr is None else lagrangian_lr)
     (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
 
     env_args = {"filtered": filtered, "filter_kwargs": filter_kwargs, "feedback_kwargs": feedback_kwargs,
@@ -302,6 +325,13 @@ def train(
             monitor_kwargs={"info_keywords": MONITOR_KEYS},
             vec_env_cls=SubprocVecEnv if subproc else DummyVecEnv,
         )
+    lag_cb = None
+    if lagrangian is not None:
+        from agents.lagrangian import LagrangianCallback, LagrangianVecEnv
+
+        venv = LagrangianVecEnv(venv, lagrangian.signal)
+        lag_cb = LagrangianCallback(venv, lagrangian.limit, config["lagrangian_lr"],
+                                    history_csv=out / "lagrangian.csv")
     eval_env = make_env(env_id, **env_args)
     if store_executed:
         from agents.buffers import ExecutedActionReplayBuffer
@@ -318,6 +348,8 @@ def train(
     callbacks = [safety, evaluator, checkpoints]
     if penalty_ramp is not None:
         callbacks.append(PenaltyRampCallback(correction_penalty, intervention_penalty, *penalty_ramp))
+    if lag_cb is not None:
+        callbacks.append(lag_cb)
     t0 = time.perf_counter()
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks),
                 progress_bar=progress)
@@ -330,7 +362,7 @@ def train(
             writer.writeheader()
             writer.writerows(evaluator.history)
     summary = {"config": config, "wall_time_s": wall, "steps_per_s": timesteps / wall,
-               **safety.totals(), "final_eval": final}
+               **safety.totals(), **(lag_cb.totals() if lag_cb else {}), "final_eval": final}
     if store_executed:
         summary["buffer_actions_replaced"] = int(model.replay_buffer.replaced)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
@@ -364,6 +396,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--store-executed", action="store_true", help="SAC/TD3: store the executed action")
     parser.add_argument("--horizon", type=float, default=None,
                         help="filter horizon T [s] (0: one-step filter; default: the filter's default)")
+    parser.add_argument("--constraint", default=None, metavar="SIGNAL:D",
+                        help="per-episode cost limit with a learned multiplier: collision:D | intervention:D "
+                             "(rate) | correction:D (agents.lagrangian)")
+    parser.add_argument("--lagrangian-lr", type=float, default=None,
+                        help="dual-ascent step of the multiplier (default agents.lagrangian.DEFAULT_LR)")
     parser.add_argument("--n-envs", type=int, default=1)
     parser.add_argument("--subproc", action="store_true", help="SubprocVecEnv instead of DummyVecEnv")
     parser.add_argument("--vectorized", action="store_true",
@@ -389,14 +426,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             progress=not args.no_progress, env_kwargs=env_kwargs, correction_penalty=args.correction_penalty,
             observe_filter=args.observe_filter, store_executed=args.store_executed, horizon=args.horizon,
             vectorized=args.vectorized, penalty_ramp=args.penalty_ramp, residual=args.residual,
-            residual_scale=args.residual_scale,
+            residual_scale=args.residual_scale, constraint=args.constraint, lagrangian_lr=args.lagrangian_lr,
         )
     except ValueError as exc:
         parser.exit(2, f"error: {exc}\n")
     fe = summary["final_eval"]
     print(f"done in {summary['wall_time_s']:.0f} s: training collisions {summary['train_collisions']:.0f}, "
           f"final success {fe['success_rate']:.0%}, collisions {fe['collision_rate']:.0%}, "
-          f"intervention rate {fe['intervention_rate']:.1%}")
+          f"intervention rate {fe['intervention_rate']:.1%}"
+          + (f", final lambda {summary['lagrangian_lambda_final']:.4g}" if args.constraint else ""))
     return 0
 
 
