@@ -4,7 +4,12 @@ Usage::
 
     python -m agents.evaluate --env cbf_gym/UnicycleNav-v0 --policy clf|clf-paper|random|zero|PATH.zip \
         --episodes 100 --filter on|off --seed 0 [--env-kwargs level=2 max_speed=0.25] [--observe-filter] \
-        [--residual clf [--residual-scale 0.5]] [--json out.json] [--csv out.csv] [--plot DIR]
+        [--residual clf [--residual-scale 0.5]] [--horizon T] [--json out.json] [--csv out.csv] [--plot DIR]
+
+``--horizon T`` passes ``horizon=T`` [s] to the filter as ``agents.train`` does (0: the paper's one-step filter;
+default: the filter's own default horizon layer). ``--policy pretrained:NAME`` evaluates a shipped model
+(:mod:`agents.pretrained`) on the env it was trained on: its residual controller and filter feedback are set
+from its manifest (``--residual`` unless given), and a changed observation layout fails, saying to retrain.
 
 A model trained with ``--observe-filter`` is recognised by its observation size and gets the filter feedback
 entries automatically (constant "no filtering" entries with ``--filter off``).
@@ -206,8 +211,13 @@ def _algo_of(path: Path) -> str:
 def load_policy(spec: str, env: gym.Env[Any, Any], seed: int = 0) -> Any:
     """The policy named by ``spec``: ``clf``, ``clf-paper``, ``random``, ``zero`` or a saved SB3 model's path.
 
-    ``clf`` is the goal-reaching :class:`NavigationPolicy`; ``clf-paper`` the paper's quadratic-CLF :class:`CLFPolicy`.
+    ``clf`` is the goal-reaching :class:`NavigationPolicy`; ``clf-paper`` the paper's quadratic-CLF :class:`CLFPolicy`;
+    ``pretrained:NAME`` a shipped model (:func:`agents.pretrained.load`).
     """
+    if spec.startswith("pretrained:"):
+        from agents import pretrained
+
+        return pretrained.load(spec[len("pretrained:"):])
     if spec == "clf":
         return NavigationPolicy(env)
     if spec == "clf-paper":
@@ -258,7 +268,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns the exit status."""
     parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.splitlines()[0])
     parser.add_argument("--env", required=True, help="registered env id, e.g. cbf_gym/UnicycleNav-v0")
-    parser.add_argument("--policy", required=True, help="clf | clf-paper | random | zero | PATH.zip (SB3 model)")
+    parser.add_argument("--policy", required=True,
+                        help="clf | clf-paper | random | zero | PATH.zip (SB3 model) | pretrained:NAME")
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--filter", choices=("on", "off"), default="on")
     parser.add_argument("--seed", type=int, default=0)
@@ -270,6 +281,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--residual", choices=("clf", "clf-paper"), default=None,
                         help="the policy is a residual on this controller (a model trained with --residual)")
     parser.add_argument("--residual-scale", type=float, default=None, help="its scale, as in training")
+    parser.add_argument("--horizon", type=float, default=None,
+                        help="filter horizon T [s] (0: one-step filter; default: the filter's default)")
     parser.add_argument("--backend", choices=("daqp", "osqp"), default=None, help="filter QP back end")
     parser.add_argument("--on-infeasible", choices=("fallback", "brake", "raise"), default="fallback")
     parser.add_argument("--json", type=Path, default=None, help="write the summary as JSON")
@@ -283,8 +296,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
         validate_env_id(args.env)
         env_kwargs = merge_level(parse_env_kwargs(args.env_kwargs), args.level)
-        filter_kwargs = {"backend": args.backend, "on_infeasible": args.on_infeasible}
-        residual = residual_kwargs({"residual": args.residual, "residual_scale": args.residual_scale})
+        filter_kwargs: dict[str, Any] = {"backend": args.backend, "on_infeasible": args.on_infeasible}
+        if args.horizon is not None:
+            if not args.horizon >= 0:
+                raise ValueError(f"--horizon must be >= 0 [s] (0: the one-step filter), got {args.horizon}")
+            if args.filter == "off":
+                raise ValueError("--horizon needs the filter (--filter on)")
+            filter_kwargs["horizon"] = args.horizon
+        shipped = args.policy[len("pretrained:"):] if args.policy.startswith("pretrained:") else None
+        if shipped is not None and args.residual is None:
+            from agents import pretrained
+
+            residual = pretrained.env_args(shipped)["residual"]
+        else:
+            residual = residual_kwargs({"residual": args.residual, "residual_scale": args.residual_scale})
         env_args = {"filtered": args.filter == "on", "filter_kwargs": filter_kwargs, "env_kwargs": env_kwargs,
                     "residual": residual}
         observe = args.observe_filter
@@ -294,6 +319,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             observe = True
             env.close()
             env = make_env(args.env, feedback_kwargs={"observe_filter": True}, **env_args)
+        if shipped is not None:
+            from agents import pretrained
+
+            pretrained.check_env(shipped, env)
         check_observation_size(policy, env)
     except (ValueError, TypeError) as exc:
         parser.exit(2, f"error: {exc}\n")
@@ -306,7 +335,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "seed": args.seed, "env_kwargs": env_kwargs, "observe_filter": observe,
         "backend": filt.params.solver.backend if filt else None,
         "on_infeasible": args.on_infeasible if filt else None, "residual": residual,
-        "margin_m": filt.margin if filt else None,
+        "margin_m": filt.margin if filt else None, "horizon_s": filt.horizon if filt else None,
         "sampled_data": filt.sampled_data if filt else None,
     }
     print(format_table(summary))
