@@ -32,12 +32,61 @@ from cbf_gym.control.horizon_layer import HorizonLayer
 from cbf_gym.core.batched import point_bounds
 from cbf_gym.params import Params
 
-__all__ = ["FALLBACK_CODES", "EngineResult", "FilterEngine", "engine_kernel"]
+__all__ = ["FALLBACK_CODES", "EngineResult", "FilterEngine", "OneWorld", "engine_kernel", "one_world"]
 
 FALLBACK_CODES = {"fallback": 0, "brake": 1, "none": 2}  # what an infeasible world executes
 F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
-_DUMMY_LAYER = LayerConsts(dt=0.1, lookahead=0.0, radius=0.0, margin=0.0, steps=2, chunk=1, search_backups=1)
+_DUMMY_LAYER = LayerConsts(dt=0.1, lookahead=0.0, radius=0.0, margin=0.0, steps=2, chunk=1, search_backups=1,
+                           tolerance=0.0)
+
+
+_NO_WALLS = (np.zeros((1, 0, 2)), np.zeros((1, 0)), np.zeros((1, 0), dtype=np.bool_))
+
+
+class OneWorld:
+    """One world as a batch of N = 1 for :meth:`FilterEngine.step`: views with a leading axis, no copies, no checks.
+
+    Build it from a :class:`~cbf_gym.SafetyState` (:func:`one_world`) or, in an env, from its own arrays
+    (:meth:`from_arrays`); the engine only reads it.
+    """
+
+    __slots__ = ("obstacle_boxes", "obstacle_mask", "obstacle_positions", "obstacle_radii", "obstacle_rebound",
+                 "obstacle_speeds", "obstacle_velocities", "robot", "wall_mask", "wall_normals", "wall_offsets")
+
+    def __init__(self, robot: F64, positions: F64, velocities: F64, radii: F64, walls: Any,
+                 speeds: F64 | None = None, boxes: F64 | None = None, rebound: NDArray[np.int8] | None = None) -> None:
+        m = radii.shape[0]
+        self.robot = robot[None]
+        self.obstacle_positions = positions[None]
+        self.obstacle_velocities = velocities[None]
+        self.obstacle_radii = radii[None]
+        mask = _MASKS.get(m)
+        if mask is None:
+            mask = _MASKS[m] = np.ones((1, m), dtype=np.bool_)
+        self.obstacle_mask = mask
+        self.obstacle_speeds = None if speeds is None else speeds[None]
+        self.obstacle_boxes = None if boxes is None else boxes[None]
+        self.obstacle_rebound = None if rebound is None else rebound[None]
+        if walls is None or not len(walls.offsets):
+            self.wall_normals, self.wall_offsets, self.wall_mask = _NO_WALLS
+        else:
+            self.wall_normals, self.wall_offsets = walls.normals[None], walls.offsets[None]
+            w = walls.offsets.shape[0]
+            wmask = _MASKS.get(w)
+            if wmask is None:
+                wmask = _MASKS[w] = np.ones((1, w), dtype=np.bool_)
+            self.wall_mask = wmask
+
+
+_MASKS: dict[int, NDArray[np.bool_]] = {}  # all-true (1, k) masks, shared and never written
+
+
+def one_world(s: Any) -> OneWorld:
+    """A :class:`~cbf_gym.SafetyState` seen as a one-world batch (the fields the engine reads), without copies."""
+    return OneWorld(s.robot, s.obstacle_positions, s.obstacle_velocities, s.obstacle_radii, s.walls,
+                    getattr(s, "obstacle_speeds", None), getattr(s, "obstacle_boxes", None),
+                    getattr(s, "obstacle_rebound", None))
 
 
 @njit(cache=True, nogil=True)
@@ -46,9 +95,10 @@ def engine_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omask
                   given: bool, given_u: F64, given_ok: B, kparams: F64, metric: F64, on_infeasible: int,
                   use_layer: bool, lc: LayerConsts, predict: bool, guard_unpredicted: bool,
                   backups: F64, bq: NDArray[np.complex128], bdev: F64, grid: F64, Q: F64, plan_k: NDArray[np.int64],
-                  plan_pos: NDArray[np.int64], sticky: NDArray[np.int64], u: F64, ok: B, shortcut: B, active: B,
-                  min_h: F64, a_hat: F64, b_hat: F64, used: B, fallback: NDArray[np.int64], guard: B, answer: F64,
-                  track: NDArray[np.complex128], kind: NDArray[np.int8], clear: F64) -> None:
+                  plan_pos: NDArray[np.int64], sticky: NDArray[np.int64], cache_v: NDArray[np.complex128],
+                  cache_vn: NDArray[np.complex128], cache_speed: F64, cache_ok: B, u: F64, ok: B, shortcut: B,
+                  active: B, min_h: F64, a_hat: F64, b_hat: F64, used: B, fallback: NDArray[np.int64], guard: B,
+                  answer: F64, track: NDArray[np.complex128], kind: NDArray[np.int8], clear: F64) -> None:
     """One filter step of N worlds in place (see the module docstring); arguments as :class:`FilterEngine` holds them.
 
     ``fallback`` gets 0 (none), 1 (maximin) or 2 (brake) per world; ``answer`` the one-step filter's input (the QP's
@@ -69,18 +119,19 @@ def engine_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omask
             for j in range(a_hat.shape[1]):
                 active[e, j] = ok[e] and used[e, j] and a_hat[e, j, 0] * u[e, 0] + a_hat[e, j, 1] * u[e, 1] \
                     - b_hat[e, j] <= atol
-        if not ok[e] and live[e]:
-            bad[nbad] = e
-            nbad += 1
+        if not ok[e]:
+            if on_infeasible == 2 and not live[e]:  # a world being reset: any finite input will do
+                u[e, 0], u[e, 1] = 0.0, 0.0
+            else:
+                bad[nbad] = e
+                nbad += 1
     if nbad:
         if on_infeasible == 0:
             _maximin(bad[:nbad], a_hat, b_hat, omask, wmask, kparams, _EPS_REG, u, fallback)
-        else:
+        elif on_infeasible == 1:
             for i in range(nbad):
-                e = bad[i]
-                if on_infeasible == 1 or a_hat.shape[1] == 0:
-                    u[e, 0], u[e, 1] = 0.0, 0.0
-                    fallback[e] = 2
+                u[bad[i], 0], u[bad[i], 1] = 0.0, 0.0
+                fallback[bad[i]] = 2
     for e in range(n):
         answer[e, 0], answer[e, 1] = u[e, 0], u[e, 1]
         kind[e] = KIND_NONE
@@ -90,7 +141,7 @@ def engine_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omask
     if use_layer and not (on_infeasible == 2 and nbad):  # "none": the face raises, no plan may move
         decide_kernel(lc, robot, proposed, answer, ok, live, positions, velocities, radii, omask, speeds, boxes,
                       rebound, normals, offsets, wmask, predict, track, a_hat, b_hat, guard, backups, bq, bdev, grid,
-                      Q, plan_k, plan_pos, sticky, u, kind, clear)
+                      Q, plan_k, plan_pos, sticky, cache_v, cache_vn, cache_speed, cache_ok, u, kind, clear)
 
 
 @dataclass
@@ -158,7 +209,8 @@ class FilterEngine:
 
     def _buffers(self, m: int, w: int) -> None:
         n, nr = self.n, m + w
-        s1 = self.layer.steps + 1 if self.layer is not None else 1
+        layer = self.layer
+        s1 = layer.steps + 1 if layer is not None else 1
         self._shape = (m, w)
         self._u, self._answer = np.empty((n, 2)), np.empty((n, 2))
         self._ok, self._shortcut = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
@@ -168,9 +220,23 @@ class FilterEngine:
         self._a_hat, self._b_hat = np.empty((n, nr, 2)), np.empty((n, nr))
         self._fallback, self._kind = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int8)
         self._track = np.empty((n, s1, m), dtype=np.complex128)
+        self._cache = (np.empty((n, s1, m), dtype=np.complex128), np.empty((n, s1, m), dtype=np.complex128),
+                       np.empty((n, m)))
         self._no_hints = (np.full((n, m), math.nan), np.full((n, m, 4), math.nan), np.zeros((n, m), dtype=np.int8))
         self.result = EngineResult(self._u, self._answer, self._ok, self._shortcut, self._active, self._min_h,
                                    self._fallback, self._kind, self._clear, self._a_hat, self._b_hat)
+        if layer is not None:
+            layer.cache_ok[:] = False  # new buffers: nothing cached
+            head = (layer.consts, layer.predictors is None, layer.guard_unpredicted, layer.backups, layer._bq,
+                    layer._bdev, layer._grid, layer._q, layer.plan_k, layer.plan_pos, layer.sticky, *self._cache,
+                    layer.cache_ok)
+        else:
+            head = (_DUMMY_LAYER, True, False, *_NO_LAYER, _NO_STATE, _NO_STATE, _NO_STATE, *self._cache,
+                    np.zeros(n, dtype=np.bool_))
+        # every argument after the world's and the step's own: fixed for this shape (one tuple, built once)
+        self._tail = (self.kparams, self.metric, self.on_infeasible, layer is not None, *head, self._u, self._ok,
+                      self._shortcut, self._active, self._min_h, self._a_hat, self._b_hat, self._used,
+                      self._fallback, self._guard, self._answer, self._track, self._kind, self._clear)
 
     @property
     def track(self) -> NDArray[np.complex128] | None:
@@ -192,37 +258,23 @@ class FilterEngine:
             The :class:`EngineResult` (views of reused buffers).
         """
         radii, offsets = batch.obstacle_radii, batch.wall_offsets
-        m, w = radii.shape[1], offsets.shape[1]
-        if self._shape != (m, w):
-            self._buffers(m, w)
-        live = self._all_live if live is None else live
+        if self._shape != (radii.shape[1], offsets.shape[1]):
+            self._buffers(radii.shape[1], offsets.shape[1])
+        if live is None:
+            live = self._all_live
         speeds, boxes, rebound = batch.obstacle_speeds, batch.obstacle_boxes, batch.obstacle_rebound
-        if speeds is None:
-            speeds = self._no_hints[0]
-        if boxes is None:
-            boxes = self._no_hints[1]
-        if rebound is None:
-            rebound = self._no_hints[2]
+        if speeds is None or boxes is None or rebound is None:
+            no = self._no_hints
+            speeds = no[0] if speeds is None else speeds
+            boxes = no[1] if boxes is None else boxes
+            rebound = no[2] if rebound is None else rebound
         layer = self.layer
-        use_layer = layer is not None
-        predict = True
-        if use_layer:
-            lc, guard_on = layer.consts, layer.guard_unpredicted
-            backups, bq, bdev, grid, q = layer.backups, layer._bq, layer._bdev, layer._grid, layer._q
-            plan_k, plan_pos, sticky = layer.plan_k, layer.plan_pos, layer.sticky
-            if layer.predictors is not None:
-                predict = False
-                layer.user_tracks(batch, live, states, self._track)
-        else:
-            lc, guard_on, backups, bq, bdev, grid, q = _DUMMY_LAYER, False, *_NO_LAYER
-            plan_k = plan_pos = sticky = _NO_STATE
+        if layer is not None and layer.predictors is not None:
+            layer.user_tracks(batch, live, states, self._track)
         gu, gok = self._no_given if given is None else given
         engine_kernel(batch.robot, batch.obstacle_positions, batch.obstacle_velocities, radii, batch.obstacle_mask,
                       batch.wall_normals, offsets, batch.wall_mask, speeds, boxes, rebound, proposed, live,
-                      given is not None, gu, gok, self.kparams, self.metric, self.on_infeasible, use_layer, lc, predict,
-                      guard_on, backups, bq, bdev, grid, q, plan_k, plan_pos, sticky, self._u, self._ok,
-                      self._shortcut, self._active, self._min_h, self._a_hat, self._b_hat, self._used, self._fallback,
-                      self._guard, self._answer, self._track, self._kind, self._clear)
+                      given is not None, gu, gok, *self._tail)
         return self.result
 
 

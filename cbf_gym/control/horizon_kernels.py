@@ -71,6 +71,8 @@ class LayerConsts(NamedTuple):
         steps: Horizon S [steps].
         chunk: Candidates of the search's first pass [count].
         search_backups: Backups tried after each candidate of the first two passes [count].
+        tolerance: Largest mismatch between predicted and observed obstacles at which the cached prediction is
+            shifted rather than recomputed [m], [m/s].
     """
 
     dt: float
@@ -80,6 +82,7 @@ class LayerConsts(NamedTuple):
     steps: int
     chunk: int
     search_backups: int
+    tolerance: float
 
 
 # ---------------------------------------------------------------------------------------------- the decision
@@ -113,7 +116,8 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
                   speeds: F64, boxes: F64, rebound: NDArray[np.int8], normals: F64, offsets: F64,
                   wmask: NDArray[np.bool_], predict: bool, track: C128, a_hat: F64, b_hat: F64,
                   guard: NDArray[np.bool_], backups: F64, bq: C128, bdev: F64, grid: F64, Q: F64,
-                  plan_k: NDArray[np.int64], plan_pos: NDArray[np.int64], sticky: NDArray[np.int64], out_u: F64,
+                  plan_k: NDArray[np.int64], plan_pos: NDArray[np.int64], sticky: NDArray[np.int64],
+                  cache_v: C128, cache_vn: C128, cache_speed: F64, cache_ok: NDArray[np.bool_], out_u: F64,
                   out_kind: NDArray[np.int8], out_clear: F64) -> None:
     """The layer's step for N worlds (see the module docstring); state and outputs are written in place.
 
@@ -147,6 +151,10 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
         plan_k: Backup index of each world's verified plan, −1 for none (N,); updated.
         plan_pos: Next step of that plan (N,); updated.
         sticky: The backup that verified last (N,); updated.
+        cache_v: The prediction's held velocities (N, S + 1, M) [m/s] (its cache, with ``track``).
+        cache_vn: Its nominal velocities (N, S + 1, M) [m/s].
+        cache_speed: Its nominal speeds (N, M) [m/s].
+        cache_ok: Whether each world's cache holds the previous step's prediction (N,); updated.
         out_u: Executed inputs (N, 2).
         out_kind: :data:`KIND_QP`, :data:`KIND_SEARCHED`, :data:`KIND_BACKUP` or :data:`KIND_NONE` (N,).
         out_clear: Predicted clearance of the executed plan (N,) [m].
@@ -172,7 +180,9 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
         tr = track[e]
         if predict:
             predict_world(positions[e], velocities[e], radii[e], omask[e], speeds[e], boxes[e], rebound[e],
-                          normals[e], offsets[e], wmask[e], dt, tr)
+                          normals[e], offsets[e], wmask[e], dt, tr, cache_v[e], cache_vn[e], cache_speed[e],
+                          cache_ok[e], c.tolerance)
+            cache_ok[e] = True
         for j in range(reach.shape[0]):
             reach[j] = radii[e, j] + rad
         om, nw, of, wm = omask[e], normals[e], offsets[e], wmask[e]

@@ -50,38 +50,7 @@ from cbf_gym.control.plan_geometry import backup_library, body_centres, candidat
 from cbf_gym.control.predict import Predictor
 from cbf_gym.params import Params
 
-__all__ = ["PLAN_KINDS", "HorizonLayer", "one_world"]
-
-_NO_WALLS = (np.zeros((1, 0, 2)), np.zeros((1, 0)), np.zeros((1, 0), dtype=np.bool_))
-
-
-class _OneWorld:
-    """One :class:`~cbf_gym.SafetyState` as a batch of N = 1: views with a leading axis, no copies, no checks."""
-
-    __slots__ = ("obstacle_boxes", "obstacle_mask", "obstacle_positions", "obstacle_radii", "obstacle_rebound",
-                 "obstacle_speeds", "obstacle_velocities", "robot", "wall_mask", "wall_normals", "wall_offsets")
-
-    def __init__(self, s: Any) -> None:
-        m = s.obstacle_radii.shape[0]
-        self.robot = s.robot[None]
-        self.obstacle_positions = s.obstacle_positions[None]
-        self.obstacle_velocities = s.obstacle_velocities[None]
-        self.obstacle_radii = s.obstacle_radii[None]
-        self.obstacle_mask = np.ones((1, m), dtype=np.bool_)
-        for name in ("obstacle_speeds", "obstacle_boxes", "obstacle_rebound"):
-            value = getattr(s, name, None)
-            setattr(self, name, None if value is None else value[None])
-        if s.walls is None or not len(s.walls):
-            self.wall_normals, self.wall_offsets, self.wall_mask = _NO_WALLS
-        else:
-            self.wall_normals, self.wall_offsets = s.walls.normals[None], s.walls.offsets[None]
-            self.wall_mask = np.ones((1, s.walls.offsets.shape[0]), dtype=np.bool_)
-
-
-def one_world(s: Any) -> Any:
-    """A :class:`~cbf_gym.SafetyState` seen as a one-world batch (the fields the engine reads), without copies."""
-    return _OneWorld(s)
-
+__all__ = ["PLAN_KINDS", "HorizonLayer"]
 
 class HorizonLayer:
     """Verify the QP's answers over a horizon for N worlds; search or fall back on the last verified plans.
@@ -112,7 +81,8 @@ class HorizonLayer:
         self.predictors = None if predictor is None else [copy.deepcopy(predictor) for _ in range(self.n)]
         self.consts = LayerConsts(dt=float(dt), lookahead=float(r.lookahead), radius=float(r.radius),
                                   margin=float(hp.clearance_margin), steps=int(self.steps),
-                                  chunk=int(hp.search_chunk), search_backups=int(hp.search_backups))
+                                  chunk=int(hp.search_chunk), search_backups=int(hp.search_backups),
+                                  tolerance=float(hp.match_tolerance))
         self.guard_unpredicted = bool(hp.guard_unpredicted)
         self.backups, self.backup_names = backup_library(hp, r.v_max, r.omega_max, dt, self.steps - 1)
         self.backups.setflags(write=False)
@@ -122,6 +92,7 @@ class HorizonLayer:
         self.plan_k = np.full(self.n, -1, dtype=np.int64)
         self.plan_pos = np.zeros(self.n, dtype=np.int64)
         self.sticky = np.zeros(self.n, dtype=np.int64)
+        self.cache_ok = np.zeros(self.n, dtype=np.bool_)  # each world's cached prediction is the last step's
 
     def reset(self, rows: NDArray[np.bool_] | Sequence[int] | None = None) -> None:
         """Forget the plans (and the user predictors' caches) of ``rows`` (default: every world)."""
@@ -131,6 +102,7 @@ class HorizonLayer:
         self.plan_k[idx] = -1
         self.plan_pos[idx] = 0
         self.sticky[idx] = 0
+        self.cache_ok[idx] = False
         if self.predictors is not None:
             for i in idx.tolist():
                 self.predictors[i].reset()

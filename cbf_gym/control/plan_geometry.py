@@ -87,6 +87,7 @@ def body_centres(inputs: F64, dt: float, lookahead: float) -> tuple[C128, F64]:
 
 @njit(cache=True, nogil=True, inline="always")
 def _wall_min(c: complex, normals: F64, offsets: F64, wmask: B, radius: float) -> float:
+    """Smallest wall clearance of the robot disc centred at ``c`` [m] (+inf without walls)."""
     best = math.inf
     for j in range(offsets.shape[0]):
         if wmask[j]:
@@ -96,20 +97,31 @@ def _wall_min(c: complex, normals: F64, offsets: F64, wmask: B, radius: float) -
 
 @njit(cache=True, nogil=True, inline="always")
 def _step_clearance(c0: complex, c1: complex, t0: NDArray[np.complex128], t1: NDArray[np.complex128], reach: F64,
-                    omask: B, normals: F64, offsets: F64, wmask: B,
-                    radius: float) -> float:
-    """Smallest clearance over one step: centre chord c0→c1 against the obstacle chords t0→t1 and the walls."""
+                    omask: B, bound: float) -> float:
+    """Smallest obstacle clearance over one step: the centre chord c0→c1 against the obstacle chords t0→t1 [m].
+
+    Values at or above ``bound`` do not matter to the caller: an obstacle whose squared closest approach shows it
+    cannot come below ``bound`` is skipped without its square root (the result is then ``min(true, ≥ bound)``).
+    """
     best = math.inf
     for j in range(reach.shape[0]):
         if not omask[j]:
             continue
-        a = t0[j] - c0
-        d = (t1[j] - c1) - a
-        tau = -(a.real * d.real + a.imag * d.imag) / ((d.real * d.real + d.imag * d.imag) + 1e-300)
+        ax, ay = t0[j].real - c0.real, t0[j].imag - c0.imag
+        e = t1[j] - c1
+        dx, dy = e.real - ax, e.imag - ay
+        dd = dx * dx + dy * dy
+        lim = min(best, bound) + reach[j]
+        aa = ax * ax + ay * ay
+        if lim > 0.0 and aa >= lim * lim and aa >= (lim + math.sqrt(dd)) ** 2:
+            continue  # |a + τd| ≥ |a| − |d| ≥ lim: this obstacle cannot matter in this step (no division)
+        tau = -(ax * dx + ay * dy) / (dd + 1e-300)
         tau = min(max(tau, 0.0), 1.0)
-        best = min(best, abs(a + tau * d) - reach[j])
-    if offsets.shape[0]:
-        best = min(best, _wall_min(c0, normals, offsets, wmask, radius), _wall_min(c1, normals, offsets, wmask, radius))
+        px, py = ax + tau * dx, ay + tau * dy
+        q = px * px + py * py
+        if lim > 0.0 and q >= lim * lim:
+            continue
+        best = min(best, math.sqrt(q) - reach[j])
     return best
 
 
@@ -144,28 +156,31 @@ def plan_clearance(x: float, y: float, th: float, v: float, w: float, q: C128, d
     rot = cmath.exp(1j * (th + w * dt))
     p1 = complex(x, y) + _arc(v, w, th, dt)
     prev = complex(x, y) + lookahead * cmath.exp(1j * th)
+    wall_prev = _wall_min(prev, normals, offsets, wmask, radius)
     best = math.inf
     for k in range(q.shape[0]):
         cur = p1 + rot * q[k]
-        c = _step_clearance(prev, cur, track[k], track[k + 1], reach, omask, normals, offsets, wmask, radius)
-        c -= math.hypot(v, lookahead * w) * dt * abs(w * dt) / 8.0 if k == 0 else dev[k - 1]
-        best = min(best, c)
+        dk = math.hypot(v, lookahead * w) * dt * abs(w * dt) / 8.0 if k == 0 else dev[k - 1]
+        wall_cur = _wall_min(cur, normals, offsets, wmask, radius)
+        c = min(_step_clearance(prev, cur, track[k], track[k + 1], reach, omask, best + dk), wall_prev, wall_cur)
+        best = min(best, c - dk)
         if best < cutoff:
             return best
-        prev = cur
+        prev, wall_prev = cur, wall_cur
     return best
 
 
 @njit(cache=True, nogil=True)
 def remaining_clearance(x: float, y: float, th: float, plan: F64, start: int, track: C128, reach: F64,
-                         omask: B, normals: F64, offsets: F64, wmask: B, dt: float,
-                         lookahead: float, radius: float) -> float:
+                        omask: B, normals: F64, offsets: F64, wmask: B, dt: float,
+                        lookahead: float, radius: float) -> float:
     """Clearance of the rest of a plan, ``plan[start:]``, driven from pose (x, y, θ) [m]."""
     base = complex(x, y)
     rot = cmath.exp(1j * th)
     p = 0j
     ph = 0.0
     prev = base + rot * lookahead
+    wall_prev = _wall_min(prev, normals, offsets, wmask, radius)
     best = math.inf
     for k in range(start, plan.shape[0]):
         v, w = plan[k, 0], plan[k, 1]
@@ -173,9 +188,11 @@ def remaining_clearance(x: float, y: float, th: float, plan: F64, start: int, tr
         ph += w * dt
         cur = base + rot * (p + lookahead * cmath.exp(1j * ph))
         i = k - start
-        c = _step_clearance(prev, cur, track[i], track[i + 1], reach, omask, normals, offsets, wmask, radius)
-        best = min(best, c - math.hypot(v, lookahead * w) * dt * abs(w * dt) / 8.0)
-        prev = cur
+        dk = math.hypot(v, lookahead * w) * dt * abs(w * dt) / 8.0
+        wall_cur = _wall_min(cur, normals, offsets, wmask, radius)
+        c = min(_step_clearance(prev, cur, track[i], track[i + 1], reach, omask, best + dk), wall_prev, wall_cur)
+        best = min(best, c - dk)
+        prev, wall_prev = cur, wall_cur
     return best
 
 
@@ -201,12 +218,15 @@ def sequence_clearance(pose: F64, q: C128, dev: F64, track: C128, reach: F64, om
     rot = cmath.exp(1j * pose[2])
     for i in range(q.shape[0]):
         prev = base + rot * q[i, 0]
+        wall_prev = _wall_min(prev, normals, offsets, wmask, radius)
         best = math.inf
         for k in range(dev.shape[1]):
             cur = base + rot * q[i, k + 1]
-            c = _step_clearance(prev, cur, track[k], track[k + 1], reach, omask, normals, offsets, wmask, radius)
-            best = min(best, c - dev[i, k])
-            prev = cur
+            dk = dev[i, k]
+            wall_cur = _wall_min(cur, normals, offsets, wmask, radius)
+            c = min(_step_clearance(prev, cur, track[k], track[k + 1], reach, omask, best + dk), wall_prev, wall_cur)
+            best = min(best, c - dk)
+            prev, wall_prev = cur, wall_cur
         out[i] = best
 
 

@@ -26,9 +26,11 @@ Example:
     >>> import numpy as np
     >>> out = np.empty((4, 1), dtype=np.complex128)
     >>> box = np.array([[-1.0, 1.0, -1.0, 1.0]])  # one obstacle, centre in [-1, 1]²
+    >>> cache = np.empty_like(out), np.empty_like(out), np.empty(1)
     >>> predict_world(np.array([[0.85, 0.0]]), np.array([[1.0, 0.0]]), np.array([0.15]), np.ones(1, bool),
     ...               np.array([1.0]), box, np.zeros(1, np.int8), np.zeros((0, 2)), np.zeros(0),
-    ...               np.zeros(0, bool), 0.1, out)
+    ...               np.zeros(0, bool), 0.1, out, *cache, False, 0.0)
+    True
     >>> np.round(out[:, 0].real, 3).tolist()  # a shortened step lands on the wall, then back
     [0.85, 0.95, 1.0, 0.9]
 """
@@ -139,8 +141,13 @@ def _predict_step(z: complex, v: complex, vn: complex, speed: float, x_lo: float
 @njit(cache=True, nogil=True)
 def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np.bool_], speeds: F64, boxes: F64,
                   rebound: NDArray[np.int8], normals: F64, offsets: F64, wmask: NDArray[np.bool_], dt: float,
-                  out: Complex) -> None:
+                  out: Complex, out_v: Complex, out_vn: Complex, out_speed: F64, cached: bool,
+                  tolerance: float) -> bool:
     """Predicted obstacle centres of one world at the next S step ends, written into ``out`` (S + 1, M).
+
+    With ``cached``, ``out``/``out_v``/``out_vn``/``out_speed`` hold the previous step's prediction: if every obstacle
+    is where, and as fast as, it predicted one step ago (to ``tolerance``), the track is shifted by one step and
+    only its last step is predicted; else it is recomputed from the observation.
 
     Args:
         positions: Centres now (M, 2) [m].
@@ -154,7 +161,15 @@ def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np
         offsets: Wall offsets d (W,) [m].
         wmask: Real wall rows (W,).
         dt: Control period [s].
-        out: Output (S + 1, M), index 0 being now.
+        out: Centres (S + 1, M), index 0 being now.
+        out_v: The velocities held over each step (S + 1, M) [m/s] (the cache).
+        out_vn: The nominal velocities after each step (S + 1, M) [m/s] (the cache).
+        out_speed: The nominal speeds used (M,) [m/s] (the cache).
+        cached: The arrays hold the previous step's prediction.
+        tolerance: Largest position [m] / velocity [m/s] mismatch at which the cached track is kept.
+
+    Returns:
+        Whether the track was recomputed (``False``: shifted).
     """
     s1, m = out.shape
     wx_lo, wx_hi, wy_lo, wy_hi = -math.inf, math.inf, -math.inf, math.inf
@@ -170,29 +185,49 @@ def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np
             wy_lo = max(wy_lo, -offsets[j])
         elif ny > 0.5:
             wy_hi = min(wy_hi, offsets[j])
+    shift = cached and s1 > 1
+    if shift:
+        for i in range(m):
+            if omask[i] and (abs(out[1, i] - complex(positions[i, 0], positions[i, 1])) > tolerance
+                             or abs(out_v[1, i] - complex(velocities[i, 0], velocities[i, 1])) > tolerance):
+                shift = False
+                break
     for i in range(m):
-        z = complex(positions[i, 0], positions[i, 1])
-        out[0, i] = z
-        if not omask[i]:
-            for k in range(1, s1):
-                out[k, i] = z
-            continue
-        v = complex(velocities[i, 0], velocities[i, 1])
-        reported = abs(v)
-        speed = speeds[i]
-        known = not math.isnan(speed) and not math.isnan(boxes[i, 0])
-        if math.isnan(speed):
-            speed = reported
-        vn = v / reported * speed if reported > 0.0 else 0j
+        known = not math.isnan(speeds[i]) and not math.isnan(boxes[i, 0])
         if known:
             x_lo, x_hi, y_lo, y_hi = boxes[i, 0], boxes[i, 1], boxes[i, 2], boxes[i, 3]
         else:
             r = radii[i]
             x_lo, x_hi, y_lo, y_hi = wx_lo + r, wx_hi - r, wy_lo + r, wy_hi - r
         rb = int(rebound[i])
+        if shift:
+            for k in range(s1 - 1):
+                out[k, i], out_v[k, i], out_vn[k, i] = out[k + 1, i], out_v[k + 1, i], out_vn[k + 1, i]
+            if omask[i]:
+                z, v, vn = _predict_step(out[s1 - 2, i], out_v[s1 - 2, i], out_vn[s1 - 2, i], out_speed[i], x_lo,
+                                         x_hi, y_lo, y_hi, rb, dt)
+            else:
+                z, v, vn = out[s1 - 2, i], 0j, 0j
+            out[s1 - 1, i], out_v[s1 - 1, i], out_vn[s1 - 1, i] = z, v, vn
+            continue
+        z = complex(positions[i, 0], positions[i, 1])
+        v = complex(velocities[i, 0], velocities[i, 1])
+        if not omask[i]:
+            for k in range(s1):
+                out[k, i], out_v[k, i], out_vn[k, i] = z, 0j, 0j
+            out_speed[i] = 0.0
+            continue
+        reported = abs(v)
+        speed = speeds[i]
+        if math.isnan(speed):
+            speed = reported
+        vn = v / reported * speed if reported > 0.0 else 0j
+        out_speed[i] = speed
+        out[0, i], out_v[0, i], out_vn[0, i] = z, v, vn
         for k in range(1, s1):
             z, v, vn = _predict_step(z, v, vn, speed, x_lo, x_hi, y_lo, y_hi, rb, dt)
-            out[k, i] = z
+            out[k, i], out_v[k, i], out_vn[k, i] = z, v, vn
+    return not shift
 
 
 @runtime_checkable
@@ -225,6 +260,7 @@ class ReflectingPredictor:
         walls = state.walls
         normals, offsets = (np.zeros((0, 2)), np.zeros(0)) if walls is None else (walls.normals, walls.offsets)
         out = np.empty((steps + 1, n), dtype=np.complex128)
+        out_v, out_vn = np.empty_like(out), np.empty_like(out)
         predict_world(np.ascontiguousarray(state.obstacle_positions, dtype=np.float64),
                       np.ascontiguousarray(state.obstacle_velocities, dtype=np.float64),
                       np.ascontiguousarray(state.obstacle_radii, dtype=np.float64), np.ones(n, dtype=np.bool_),
@@ -232,5 +268,6 @@ class ReflectingPredictor:
                       np.full((n, 4), math.nan) if boxes is None else np.asarray(boxes, dtype=np.float64),
                       np.zeros(n, dtype=np.int8) if rebound is None else np.asarray(rebound, dtype=np.int8),
                       np.ascontiguousarray(normals, dtype=np.float64), np.ascontiguousarray(offsets, dtype=np.float64),
-                      np.ones(offsets.shape[0], dtype=np.bool_), float(state.dt), out)
+                      np.ones(offsets.shape[0], dtype=np.bool_), float(state.dt), out, out_v, out_vn, np.empty(n),
+                      False, 0.0)
         return out

@@ -12,6 +12,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
+from cbf_gym.control.engine import OneWorld
 from cbf_gym.core.dynamics import step_exact
 from cbf_gym.envs.observation import N_HEAD, OBSTACLE_FEATURES, ObservationLayout
 from cbf_gym.envs.render_host import RenderHost
@@ -313,6 +314,13 @@ class UnicycleNavEnv(RenderHost, gym.Env[NDArray[np.float32], NDArray[np.float32
     def safety_state(self) -> SafetyState:
         """A read-only snapshot of the world for safety filters and controllers."""
         return self._require_world().safety_state()
+
+    def engine_view(self) -> OneWorld:
+        """The world as the filter engine reads it: the numbers of :meth:`safety_state`, without its copies.
+
+        Views of the live arrays, for the filter's hot path; valid until the next step.
+        """
+        return self._require_world().engine_view()
 
     def _require_world(self) -> World:
         if self._world is None:

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cbf_gym.control.engine import OneWorld
 from cbf_gym.control.predict import motion_hints
 from cbf_gym.core.certificates import Walls
 from cbf_gym.core.dynamics import wrap_angle
@@ -205,6 +206,15 @@ class World:
             walls=self.walls, v_max=self.params.robot.v_max, omega_max=self.params.robot.omega_max,
             dt=self.dt, obstacle_speeds=self.hints[0], obstacle_boxes=self.hints[1], obstacle_rebound=self.hints[2],
         )
+
+    def engine_view(self) -> OneWorld:
+        """This world as a one-world batch for the filter engine: views of the live arrays, no copies.
+
+        The same numbers as :meth:`safety_state`, for the filter's hot path; valid until the next step.
+        """
+        ob = self.obstacles
+        return OneWorld(np.array(self.pose), ob.z.view(np.float64).reshape(-1, 2),
+                        ob.vz.view(np.float64).reshape(-1, 2), ob.radii, self.walls, *self.hints)
 
     def snapshot_positions(self) -> tuple[complex, NDArray[np.complex128]]:
         """Robot centre and obstacle centres now (for the renderer's trails) [m]."""

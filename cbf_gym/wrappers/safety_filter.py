@@ -27,8 +27,8 @@ from numpy.typing import NDArray
 
 from cbf_gym.control.batched_fallback import FALLBACK_NAMES
 from cbf_gym.control.controllers import CLFCBFQP
-from cbf_gym.control.engine import FilterEngine
-from cbf_gym.control.horizon_layer import PLAN_KINDS, HorizonLayer, one_world
+from cbf_gym.control.engine import FilterEngine, one_world
+from cbf_gym.control.horizon_layer import PLAN_KINDS, HorizonLayer
 from cbf_gym.control.predict import Predictor
 from cbf_gym.params import Params, clipped_action
 from cbf_gym.wrappers.feedback import (
@@ -44,6 +44,7 @@ from cbf_gym.wrappers.feedback import (
 __all__ = ["InfeasibleQPError", "SafetyFilter", "SolveTimeStats", "sampled_data_drift"]
 
 ON_INFEASIBLE = ("fallback", "brake", "raise")
+_FALLBACK_NAMES = tuple(str(name) for name in FALLBACK_NAMES)
 EPISODE_KEYS = (
     "filter_episode_interventions",
     "filter_episode_intervention_rate",
@@ -257,6 +258,8 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
                                    on_infeasible="none" if on_infeasible == "raise" else on_infeasible,
                                    layer=self.layer)
         self._u_max = np.array([self.params.robot.v_max, self.params.robot.omega_max])
+        self._lean = (not self.qp_path and (self.layer is None or self.layer.predictors is None)
+                      and callable(getattr(env.unwrapped, "engine_view", None)))
         self.solve_stats = SolveTimeStats()
         self._reset_episode()
 
@@ -305,15 +308,20 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         """
         a0, a1 = clipped_action(action)
         proposed = np.array([[a0 * self._u_max[0], a1 * self._u_max[1]]])
-        s = self.env.unwrapped.safety_state()
-        given, slack, qp_time = self._solve_qp(s, proposed[0]) if self.qp_path else (None, 0.0, 0.0)
+        base = self.env.unwrapped
+        if self._lean:  # the env hands the engine views of its arrays (no SafetyState is built)
+            world, given, states, slack, qp_time = base.engine_view(), None, None, 0.0, 0.0
+        else:
+            s = base.safety_state()
+            given, slack, qp_time = self._solve_qp(s, proposed[0]) if self.qp_path else (None, 0.0, 0.0)
+            world, states = one_world(s), (lambda i: s)
         t0 = time.perf_counter()
-        res = self.engine.step(one_world(s), proposed, given=given, states=self._states(s))
+        res = self.engine.step(world, proposed, given=given, states=states)
         self.solve_stats.add(time.perf_counter() - t0 + qp_time)
         ok = bool(res.ok[0])
         if not ok:
             if self.on_infeasible == "raise":
-                raise InfeasibleQPError(f"safety QP infeasible at t = {s.time:.2f} s")
+                raise InfeasibleQPError(f"safety QP infeasible at t = {base.safety_state().time:.2f} s")
             slack = float("nan")
         executed = res.u[0].copy()
         plan, plan_clearance = "none", float("nan")
@@ -332,14 +340,11 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
             "filter_active": active,
             "filter_status": "solved" if ok else "infeasible",
             "filter_feasible": ok,
-            "filter_fallback": str(FALLBACK_NAMES[res.fallback[0]]),
+            "filter_fallback": _FALLBACK_NAMES[res.fallback[0]],
             "filter_plan": plan,
             "filter_plan_clearance": plan_clearance,
         }
         return executed / self._u_max, info
-
-    def _states(self, s: Any) -> Any:
-        return None if self.layer is None or self.layer.predictors is None else (lambda i: s)
 
     def _solve_qp(self, s: Any, proposed: NDArray[np.float64]) -> tuple[tuple[Any, Any], float, float]:
         """Solve on the QP path (the CLF row, or an explicit ``backend``) for the engine's ``given``.

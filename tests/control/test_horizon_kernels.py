@@ -13,9 +13,9 @@ from oracles.predict import ReflectingPredictor as OraclePredictor
 
 import cbf_gym
 from agents.adversarial import make_policy
-from cbf_gym.control.engine import FilterEngine
+from cbf_gym.control.engine import FilterEngine, one_world
 from cbf_gym.control.horizon_kernels import PLAN_KINDS
-from cbf_gym.control.horizon_layer import HorizonLayer, one_world
+from cbf_gym.control.horizon_layer import HorizonLayer
 from cbf_gym.control.plan_geometry import backup_library, body_centres, plan_clearance, sequence_clearance
 from cbf_gym.control.predict import ReflectingPredictor
 from cbf_gym.params import HorizonParams, Params
