@@ -46,6 +46,8 @@ OTHER_SCRIPTS = {
     "docs/experiment/previous_ppo_500k/intervention_rate.png": "python -m agents.experiment (0.1, one-step filter)",
     "docs/experiment_300k/learning_curves.png": "python -m agents.experiment (0.1, one-step filter)",
     "docs/experiment_300k/intervention_rate.png": "python -m agents.experiment (0.1, one-step filter)",
+    **{f"docs/img/interventions/{name}.png": "python docs/scripts/intervention_figures.py"
+       for name in ("intervention_map", "correction_histogram", "rate_by_clearance", "plan_kinds", "filter_overlay")},
 }
 
 
