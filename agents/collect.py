@@ -5,7 +5,7 @@ Usage::
     python -m agents.collect runs/final/ppo_horizon_s0 runs/final/ppo_horizon_s1 ... --out docs/experiment/x \\
         [--eval-episodes 100] [--eval-seed 50000] [--eval-levels 1 2] [--header "..."]
 
-For runs trained by hand (or on another machine) the same way :func:`agents.experiment.run_trial` evaluates the
+For runs trained by hand (or on another machine) the same way :func:`agents.trials.run_trial` evaluates the
 trials it trains: each run's ``model.zip`` with and without the filter it was trained with (a run trained
 without one: through the one-step filter) on the same held-out scenes at each level, its training totals from
 ``summary.json`` and its learning curve from ``episodes.csv``. Runs that differ only in their seed form one row
@@ -25,9 +25,9 @@ from typing import Any
 
 import yaml
 
-from agents.experiment import _curve, _evaluate, report, write_results
 from agents.residual import residual_kwargs
 from agents.sweep import describe_signals
+from agents.trials import _curve, _evaluate, report, write_results
 
 __all__ = ["collect", "main", "record_from_run"]
 

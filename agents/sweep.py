@@ -13,7 +13,7 @@ their results, unfinished ones start over (``--restart`` discards the old state)
 
 The config (YAML) has up to two sources of trials, both optional:
 
-* ``experiment``: keyword arguments of :func:`agents.experiment.build_trials` (algorithms × filter settings ×
+* ``experiment``: keyword arguments of :func:`agents.trials.build_trials` (algorithms × filter settings ×
   signal variants × seeds, plus baselines);
 * ``grid``: ``base`` (keyword arguments of :func:`agents.train.train`) and ``axes`` (name → list of values), whose
   cartesian product is added (e.g. a sweep over ``correction_penalty``); combinations that ``train`` rejects are
@@ -37,8 +37,8 @@ from typing import Any
 
 import yaml
 
-from agents.experiment import build_trials, run_trial, write_results
 from agents.residual import DEFAULT_SCALE
+from agents.trials import build_trials, run_trial, write_results
 
 __all__ = ["StreamResults", "describe_signals", "grid_trials", "load_config", "main", "run_sweep", "run_trials"]
 
@@ -186,9 +186,9 @@ def run_trials(
     """Run ``trials`` on Ray Tune (resuming ``out/ray/<name>`` if it exists) and write the results into ``out``.
 
     Args:
-        trials: Trials as built by :func:`agents.experiment.build_trials` or :func:`grid_trials`.
+        trials: Trials as built by :func:`agents.trials.build_trials` or :func:`grid_trials`.
         out: Results folder (absolute paths are used throughout, as Ray requires).
-        evaluation: ``eval_episodes``, ``eval_seed``, ``eval_levels`` for :func:`agents.experiment.run_trial`.
+        evaluation: ``eval_episodes``, ``eval_seed``, ``eval_levels`` for :func:`agents.trials.run_trial`.
         max_concurrent: Trials at a time, >= 1.
         address: A Ray cluster to join (``None``: start Ray locally).
         num_cpus: CPUs of a local Ray (``None``: all of this machine's).

@@ -1,7 +1,8 @@
 """Safety, measured: the one-step filter against the horizon layer, same seeds, adversarial proposals.
 
-For each setting of ``cbf_gym/UnicycleNav-v0`` (levels 0, 1, 2, level 2 with obstacles <= 0.25 m/s, and level 2
-with waypoint-loop traffic whose corners no predictor can know) and each proposal policy of
+For each setting of ``cbf_gym/UnicycleNav-v0`` (levels 0, 1, 2, level 2 with obstacles <= 0.25 m/s, level 2
+with waypoint-loop traffic whose corners no predictor can know, and level 2's scenes with every obstacle circling a
+point under 1 m/s: a user-defined model, :mod:`benchmarks.curving`) and each proposal policy of
 :mod:`agents.adversarial` (random, ram, reverse-ram, reverse-turn, bang-bang), runs N episodes through
 ``SafetyFilter(horizon=0)`` (the paper's one-step filter) and ``SafetyFilter(horizon=T)`` (the layer) on the
 same seeds. Collisions are the env's own during-step geometry check. For every collision of the layer the
@@ -12,6 +13,7 @@ Usage::
 
     python benchmarks/stress_filter.py [--episodes 100] [--settings 0 1 2 2-slow waypoints]
         [--policies random ram reverse-ram reverse-turn bang-bang] [--horizon 3] [--workers 2]
+        (settings also: circling)
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import gymnasium as gym
 
 import cbf_gym  # noqa: F401  (registers the envs)
 from agents.adversarial import POLICIES, make_policy
+from benchmarks.curving import circling_scene
 from cbf_gym import SafetyFilter
 from cbf_gym.control.escape import EscapeOracle, escape_report, obstacle_track
 
@@ -47,6 +50,7 @@ SETTINGS: dict[str, dict[str, Any]] = {
     "2": {"level": 2},
     "2-slow": {"level": 2, "max_speed": 0.25},  # the reference study's slow traffic
     "waypoints": {"level": 2, "motion": "waypoints"},  # loops whose corners the predictor cannot know
+    "circling": {"level": 2, "curving": True},  # a user-defined model circling a point (benchmarks/curving.py)
 }
 PREDICTABLE = ("0", "1", "2", "2-slow")
 MODES = ("one-step", "layer")
@@ -94,23 +98,32 @@ def run_cell(setting: str, policy: str, mode: str, episodes: int, seed: int, hor
     """Measure one cell (seeds ``seed … seed + episodes − 1``)."""
     t0 = time.perf_counter()
     hz = 0.0 if mode == "one-step" else horizon
-    env = SafetyFilter(gym.make(ENV_ID, **SETTINGS[setting]), horizon=hz)
     times: list[float] = []
-    inner = env.filter
 
-    def timed(action: Any) -> Any:
-        t = time.perf_counter()
-        out = inner(action)
-        times.append(time.perf_counter() - t)
-        return out
+    def make(ep: int) -> SafetyFilter:
+        kwargs = SETTINGS[setting]
+        base = gym.make(ENV_ID, scenario=circling_scene(ep)) if kwargs.get("curving") else gym.make(ENV_ID, **kwargs)
+        made = SafetyFilter(base, horizon=hz)
+        inner = made.filter
 
-    env.filter = timed  # type: ignore[method-assign]
+        def timed(action: Any) -> Any:
+            t = time.perf_counter()
+            out = inner(action)
+            times.append(time.perf_counter() - t)
+            return out
+
+        made.filter = timed  # type: ignore[method-assign]
+        return made
+
+    env = make(seed)
     cell = Cell(setting, policy, mode, hz, episodes, f"{seed}…{seed + episodes - 1}")
     orc = EscapeOracle.for_env(env, horizon=3.0) if oracle else None
     steps = inter = infeasible = successes = 0
     corr = 0.0
     plans: dict[str, int] = {}
     for ep in range(seed, seed + episodes):
+        if SETTINGS[setting].get("curving"):
+            env = make(ep)
         pi = make_policy(policy, env, ep)
         obs, _ = env.reset(seed=ep)
         world = env.unwrapped._world

@@ -75,10 +75,25 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _write_video(path: Path) -> None:
-    """GIF of the paper's controller in the dynamic scenario, through the environment's renderer."""
-    from cbf_gym.viz.media import record_paper_dynamic
+    """GIF of the paper's controller in the dynamic scenario, with what the filter did drawn on every frame."""
+    import gymnasium as gym
+    import numpy as np
 
-    frames = record_paper_dynamic(path)
+    from cbf_gym.viz.media import record_rollout
+    from cbf_gym.wrappers import SafetyFilter
+
+    # the paper's controller: the CLF-CBF-QP fed the previous control as its proposal
+    env = SafetyFilter(gym.make("cbf_gym/PaperDynamic-v0", render_mode="rgb_array"), clf=True, sampled_data=False,
+                       render_overlay=True)
+    u_max = env.params.robot.u_max
+
+    def previous_control(_: object) -> np.ndarray:
+        return (env.unwrapped.safety_state().previous_action / u_max).astype(np.float32)
+
+    try:
+        frames = record_rollout(env, previous_control, path)
+    finally:
+        env.close()
     print(f"video ({frames} frames) written to {path}")
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -75,7 +76,7 @@ def test_outputs_written(quick_result: tuple[dict, Path]) -> None:
             assert row["label"] in md
     assert md.count("| far |") == len(bench.SCALING_N)
     assert md.count("| crowded |") == len(bench.SCALING_N)
-    assert data["machine"]["cpu_count"] >= 1
+    assert data["machine"]["cpu_count"] == os.cpu_count()
     assert set(data["machine"]["versions"]) >= {"osqp", "daqp", "casadi", "cvxpy"}
 
 

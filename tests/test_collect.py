@@ -27,7 +27,9 @@ def test_collect_groups_seeds_labels_signals_and_keeps_finished_records(tmp_path
     assert text in capsys.readouterr().out
     record = json.loads((out / "records" / "sig_s0.json").read_text())
     assert set(record["eval"]) == {"L1/on", "L1/off"} and record["eval_protocol"]["episodes"] == 2
-    assert record["train_collisions"] >= 0 and record["curve"]["timesteps"]
+    summary = json.loads((runs[0] / "summary.json").read_text())  # collect copies the run's own count
+    assert record["train_collisions"] == summary["train_collisions"] <= record["train_episodes"]
+    assert record["train_collisions"] == int(record["train_collisions"]) and record["curve"]["timesteps"]
     before = (out / "records" / "sig_s0.json").stat().st_mtime_ns
     assert main([str(runs[0]), "--out", str(out), "--eval-episodes", "2", "--eval-levels", "1"]) == 0
     assert (out / "records" / "sig_s0.json").stat().st_mtime_ns == before  # not evaluated again

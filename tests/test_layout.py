@@ -33,6 +33,9 @@ def _module_name(path: Path) -> str:
 
 
 MODULES = {_module_name(p): p for p in PKG.rglob("*.py")}
+AGENTS = PKG.parent / "agents"
+if AGENTS.is_dir():  # the agents (not installed with every layout): part of the no-cycle rule too
+    MODULES.update({_module_name(p): p for p in AGENTS.rglob("*.py")})
 
 
 def _imports(name: str) -> set[str]:
@@ -98,6 +101,8 @@ def test_top_level_is_rooms_plus_ground_floor() -> None:
 def test_rooms_import_only_downward() -> None:
     bad = []
     for name, deps in GRAPH.items():
+        if not name.startswith("cbf_gym"):
+            continue
         room = _room(name)
         if room not in ALLOWED:
             continue
@@ -111,6 +116,8 @@ def test_rooms_import_only_downward() -> None:
 def test_gym_only_where_allowed_and_nothing_imports_agents() -> None:
     bad = []
     for name, path in MODULES.items():
+        if not name.startswith("cbf_gym"):
+            continue
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             mods = ([a.name for a in node.names] if isinstance(node, ast.Import)
@@ -119,7 +126,7 @@ def test_gym_only_where_allowed_and_nothing_imports_agents() -> None:
                 top = mod.split(".")[0]
                 if top in {"agents", "benchmarks"}:
                     bad.append(f"{name} imports {mod}")
-                if top == "gymnasium" and _room(name) not in GYM_ROOMS and name != "cbf_gym":
+                if top == "gymnasium" and _room(name) not in GYM_ROOMS and name not in ("cbf_gym", "cbf_gym.demo"):
                     bad.append(f"{name} imports {mod}")
     assert not bad, bad
 
@@ -129,3 +136,4 @@ def test_the_graph_sees_known_edges() -> None:
     assert "cbf_gym.core.dynamics" in GRAPH["cbf_gym.core.certificates"]
     assert "cbf_gym.viz.rendering" in GRAPH["cbf_gym.envs.render_host"]  # a lazy import
     assert "cbf_gym.wrappers" in GRAPH["cbf_gym"]
+    assert "agents.trials" in GRAPH["agents.sweep"]

@@ -24,6 +24,19 @@ class RenderHost:
     metadata: dict[str, Any]
     _renderer: Any = None
     _window: Any = None
+    _overlay: tuple[Any, Any] | None = None
+
+    def set_render_overlay(self, info: Any = None, plan_path: Any = None) -> None:
+        """Draw what a safety filter did on the next frames: its step ``info`` and the verified plan's path.
+
+        A filter calls this before it steps the env (so ``"human"`` frames drawn inside ``step`` show it); ``None``
+        switches the overlay off. Data only (:func:`cbf_gym.viz.overlay.draw_filter_overlay` draws it).
+
+        Args:
+            info: The filter's per-step info (``filter_*`` keys), or ``None``.
+            plan_path: Points (x [m], y [m]) of the verified plan over T, shape (K, 2), or ``None``.
+        """
+        self._overlay = None if info is None else (info, plan_path)
 
     def _present(self, state: SafetyState, bounds: Callable[[], tuple[float, float, float, float]],
                  trail: list[Any], tolerance: float) -> NDArray[np.uint8] | None:
@@ -37,6 +50,11 @@ class RenderHost:
         if self._renderer is None:
             self._renderer = rendering.Renderer(bounds())
         frame = self._renderer.draw(state, trail, tolerance)
+        if self._overlay is not None:
+            from cbf_gym.viz.overlay import draw_filter_overlay
+
+            frame = draw_filter_overlay(frame, self._renderer.view, self._overlay[0], state,
+                                        plan_path=self._overlay[1])
         if self.render_mode == "rgb_array":
             return frame
         if self._window is None:

@@ -13,9 +13,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from cbf_gym.wrappers.safety_filter import SafetyFilter
-
-__all__ = ["record_paper_dynamic", "record_rollout"]
+__all__ = ["record_rollout"]
 
 
 def record_rollout(
@@ -59,17 +57,3 @@ def record_rollout(
     else:
         iio.imwrite(path, np.stack(frames), fps=fps)
     return len(frames)
-
-
-def record_paper_dynamic(path: str | Path) -> int:
-    """The paper's controller (CLF-CBF-QP, u_ref = the previous control) in the dynamic scenario."""
-    env = SafetyFilter(gym.make("cbf_gym/PaperDynamic-v0", render_mode="rgb_array"), clf=True, sampled_data=False)
-    u_max = env.params.robot.u_max
-
-    def previous_control(_: Any) -> NDArray[np.float32]:
-        return (env.unwrapped.safety_state().previous_action / u_max).astype(np.float32)
-
-    try:
-        return record_rollout(env, previous_control, path)
-    finally:
-        env.close()

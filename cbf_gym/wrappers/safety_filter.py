@@ -29,6 +29,7 @@ from cbf_gym.control.batched_fallback import FALLBACK_NAMES
 from cbf_gym.control.controllers import CLFCBFQP
 from cbf_gym.control.engine import FilterEngine, one_world
 from cbf_gym.control.horizon_layer import PLAN_KINDS, HorizonLayer
+from cbf_gym.control.plan_geometry import body_centres
 from cbf_gym.control.predict import Predictor
 from cbf_gym.params import Params, clipped_action
 from cbf_gym.wrappers.feedback import (
@@ -172,6 +173,10 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         observe_filter: Append what the filter did on the previous step to the observation
             (:func:`cbf_gym.wrappers.feedback.feedback_features`: correction in normalised units, intervened flag,
             tanh of the smallest barrier value); the observation space grows by 4 entries. Default ``False``.
+        render_overlay: Draw on the env's rendered frames what the filter did: the proposed action (a ghost arrow),
+            the executed one, the obstacles whose rows were active and the verified plan's path over T
+            (:func:`cbf_gym.viz.overlay.draw_filter_overlay`; the env must render, e.g. ``render_mode="rgb_array"``).
+            Default ``False``.
 
     Example:
         >>> import gymnasium as gym
@@ -201,13 +206,14 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         predictor: Predictor | None = None,
         correction_penalty: float = 0.0,
         observe_filter: bool = False,
+        render_overlay: bool = False,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
             self, barrier=barrier, clf=clf, alpha=alpha, margin=margin, sampled_data=sampled_data, backend=backend,
             params=params,
             on_infeasible=on_infeasible, intervention_penalty=intervention_penalty,
             intervention_threshold=intervention_threshold, horizon=horizon, predictor=predictor,
-            correction_penalty=correction_penalty, observe_filter=observe_filter,
+            correction_penalty=correction_penalty, observe_filter=observe_filter, render_overlay=render_overlay,
         )
         gym.Wrapper.__init__(self, env)
         space = env.action_space
@@ -246,6 +252,10 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         self.intervention_penalty = float(intervention_penalty)
         self.correction_penalty = nonnegative(correction_penalty, "correction_penalty")
         self.observe_filter = bool(observe_filter)
+        self.render_overlay = bool(render_overlay)
+        if self.render_overlay and not callable(getattr(env.unwrapped, "set_render_overlay", None)):
+            raise TypeError(f"render_overlay=True needs an env with set_render_overlay(), "
+                            f"{type(env.unwrapped).__name__} has none")
         if self.observe_filter:
             self.observation_space = feedback_space(env.observation_space)
         self.barrier = barrier
@@ -290,6 +300,8 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         self._reset_episode()
         if self.observe_filter:
             obs = np.concatenate([np.asarray(obs, dtype=np.float32), initial_features()])
+        if self.render_overlay:
+            self.env.unwrapped.set_render_overlay(None)
         return obs, info
 
     # ------------------------------------------------------------------ the filter
@@ -346,6 +358,19 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         }
         return executed / self._u_max, info
 
+    def plan_path(self) -> NDArray[np.float64] | None:
+        """Robot-centre points (x [m], y [m]) of the plan the last step started, shape (S + 1, 2).
+
+        Its executed input, then the verified backup over T; ``None`` without a layer or before a step.
+        """
+        if self.layer is None or self.engine.track is None or self.layer.plan_k[0] < 0:
+            return None
+        s = self.env.unwrapped.safety_state()
+        inputs = np.concatenate((self.engine.result.u[:1], self.layer.plan(0)))[None]
+        q, _ = body_centres(inputs, self.params.sim.dt, self.params.robot.lookahead)
+        z = complex(s.robot[0], s.robot[1]) + np.exp(1j * s.robot[2]) * q[0]
+        return np.stack((z.real, z.imag), axis=-1)
+
     def _solve_qp(self, s: Any, proposed: NDArray[np.float64]) -> tuple[tuple[Any, Any], float, float]:
         """Solve on the QP path (the CLF row, or an explicit ``backend``) for the engine's ``given``.
 
@@ -365,6 +390,8 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Filter ``action``, step the env with the safe action, and add the ``filter_*`` info."""
         safe, finfo = self.filter(action)
+        if self.render_overlay:
+            self.env.unwrapped.set_render_overlay(finfo, self.plan_path())
         obs, reward, terminated, truncated, info = self.env.step(safe)
         self._steps += 1
         self._interventions += int(finfo["filter_intervened"])

@@ -271,3 +271,26 @@ def test_a_policy_that_keeps_pushing_never_gets_through(action):
 
     assert run(True) > 0.01
     assert run(False) < 0.002  # the plain CBF lets the body reach (or touch) the wall
+
+
+def test_render_overlay_draws_what_the_filter_did_only_near_the_robot():
+    def frames(overlay):
+        env = SafetyFilter(gym.make("cbf_gym/UnicycleNav-v0", level=2, render_mode="rgb_array"),
+                           render_overlay=overlay)
+        env.reset(seed=3)
+        for _ in range(20):
+            env.step(np.array([1.0, 0.3], dtype=np.float32))
+        return env, env.render()
+
+    env, on = frames(True)
+    _, off = frames(False)
+    diff = np.any(on != off, axis=-1)
+    assert diff.any()
+    path = env.plan_path()
+    assert path is not None and path.shape == (env.layer.steps + 1, 2)
+    view = env.unwrapped._renderer.view
+    s = env.unwrapped.safety_state()
+    # the arrows start at the robot: changed pixels include its neighbourhood (the label sits in the corner)
+    px, py = view.to_pixel(*s.robot_centre)
+    ys, xs = np.nonzero(diff)
+    assert np.min(np.hypot(xs - px, ys - py)) < 10
