@@ -104,7 +104,9 @@ def _is_table_start(lines: list[str], i: int) -> bool:
 
 
 def _cells(line: str) -> list[str]:
-    return [c.strip() for c in line.strip().strip("|").split("|")]
+    cells = [c.strip() for c in line.strip().strip("|").split("|")]
+    # "+ 0, 1" (an offset) would start a bullet list inside the cell
+    return [f"\\{c}" if c[:2] in ("+ ", "- ", "* ") else c for c in cells]
 
 
 def _convert_table(block: list[str], indent: str) -> list[str]:
