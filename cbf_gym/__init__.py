@@ -3,6 +3,9 @@
 Importing the package registers its Gymnasium environments (``cbf_gym/<Name>-v0``).
 """
 
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
+
 from cbf_gym.control.controllers import CLFCBFQP
 from cbf_gym.control.simulation import Trajectory, simulate
 from cbf_gym.core.certificates import Walls
@@ -12,7 +15,10 @@ from cbf_gym.safety_state import SafetyBatch, SafetyState
 from cbf_gym.world.scenarios import Scenario, paper_dynamic, paper_static
 from cbf_gym.wrappers import InfeasibleQPError, SafetyFilter, VectorSafetyFilter
 
-__version__ = "0.1.0"
+try:
+    __version__ = _version("cbf-gym")  # the installed distribution's, so pyproject.toml holds it once
+except PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
 register_envs()
 

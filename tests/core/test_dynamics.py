@@ -20,7 +20,10 @@ def test_exact_step_matches_fine_rk4(x, y, th, v, w):
     fine = s0
     for _ in range(50):
         fine = step_rk4(fine, u, 0.002)
-    np.testing.assert_allclose(exact, fine, atol=1e-10)
+    # the arc formula v/ω·(sin θ1 − sin θ) cancels for tiny turns: its rounding grows as |v/ω|·eps (~1e-9 at
+    # ω·dt ≈ 1e-8, just above the straight-line switch); the tolerance says so
+    tol = 1e-10 + 8 * np.finfo(float).eps * (abs(v / w) if w else 0.0)
+    np.testing.assert_allclose(exact, fine, atol=tol)
 
 
 def test_straight_and_zero_turn_limit():
