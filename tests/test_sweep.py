@@ -87,7 +87,7 @@ def test_shipped_sweep_configs_load_and_expand():
 
 
 def test_a_grid_without_horizon_is_labelled_and_evaluated_as_the_filters_default_layer(monkeypatch, tmp_path):
-    import agents.experiment as experiment
+    import agents.trials as experiment
 
     base = {"algo": "ppo", "env_id": "cbf_gym/UnicycleNav-v0", "filtered": True, "timesteps": 10}
     trials, _ = grid_trials(base, {"horizon": [None, 0.0, 2.0], "seed": [0]})

@@ -33,7 +33,7 @@ Example:
     >>> from cbf_gym.params import Params
     >>> layer = HorizonLayer(Params(), n_worlds=4)
     >>> layer.steps, layer.backups.shape, layer.plan(0).shape  # T = 3 s of 0.1 s steps, K backups, no plan yet
-    (30, (27, 29, 2), (0, 2))
+    (30, (31, 29, 2), (0, 2))
 """
 
 from __future__ import annotations
