@@ -86,7 +86,7 @@ class LayerConsts(NamedTuple):
 
 
 # ---------------------------------------------------------------------------------------------- the decision
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _guarded(a_hat: F64, b_hat: F64, guard: NDArray[np.bool_], v: float, w: float) -> bool:
     """Whether (v, ω) satisfies every guarded one-step barrier row ``â·u ≥ b̂`` (to :data:`GUARD_TOL`)."""
     for r in range(b_hat.shape[0]):

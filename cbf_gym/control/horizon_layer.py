@@ -85,10 +85,10 @@ class HorizonLayer:
                                   tolerance=float(hp.match_tolerance))
         self.guard_unpredicted = bool(hp.guard_unpredicted)
         self.backups, self.backup_names = backup_library(hp, r.v_max, r.omega_max, dt, self.steps - 1)
-        self.backups.setflags(write=False)
+
         self._bq, self._bdev = body_centres(self.backups, dt, r.lookahead)
         self._grid = candidate_grid(hp, r.v_max, r.omega_max)
-        self._q = np.ascontiguousarray(params.controller.Q, dtype=np.float64)
+        self._q = np.array(params.controller.Q, dtype=np.float64)  # writable: one kernel type for every engine
         self.plan_k = np.full(self.n, -1, dtype=np.int64)
         self.plan_pos = np.zeros(self.n, dtype=np.int64)
         self.sticky = np.zeros(self.n, dtype=np.int64)

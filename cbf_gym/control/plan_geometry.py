@@ -47,7 +47,7 @@ C128 = NDArray[np.complex128]
 B = NDArray[np.bool_]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _arc(v: float, w: float, th: float, dt: float) -> complex:
     """Rear-axle displacement of one held-input step from heading ``th``, complex [m]."""
     dth = w * dt
@@ -85,7 +85,7 @@ def body_centres(inputs: F64, dt: float, lookahead: float) -> tuple[C128, F64]:
     return q, dev
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _wall_min(c: complex, normals: F64, offsets: F64, wmask: B, radius: float) -> float:
     """Smallest wall clearance of the robot disc centred at ``c`` [m] (+inf without walls)."""
     best = math.inf
@@ -95,7 +95,7 @@ def _wall_min(c: complex, normals: F64, offsets: F64, wmask: B, radius: float) -
     return best - radius
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _step_clearance(c0: complex, c1: complex, t0: NDArray[np.complex128], t1: NDArray[np.complex128], reach: F64,
                     omask: B, bound: float) -> float:
     """Smallest obstacle clearance over one step: the centre chord c0→c1 against the obstacle chords t0→t1 [m].

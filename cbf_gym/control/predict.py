@@ -98,7 +98,7 @@ def motion_hints(obstacles: Sequence[Obstacle]) -> tuple[NDArray[np.float64], ND
     return speeds, boxes, rebound
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _predict_step(z: complex, v: complex, vn: complex, speed: float, x_lo: float, x_hi: float, y_lo: float,
                   y_hi: float, rebound: int, dt: float) -> tuple[complex, complex, complex]:
     """One step of the sampled-motion rule for one obstacle: ``(z, v_step, v_nominal)`` at the next step."""
