@@ -26,6 +26,15 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+# Numerical tolerances of the QP paths: one place, read by the compiled kernels, the solver back ends and the oracles.
+SHORTCUT_MARGIN = 1e-6  # [row units] a proposal this close to a barrier row goes through the solver (active row)
+REDUNDANT_MARGIN = 1e-7  # [u units] a row is dropped only if every input in the box satisfies it by this
+TINY_GRADIENT = 1e-12  # rows with ‖L_g h‖ below this are not normalised
+FEAS_TOL = 1e-9  # [row units] primal (and dual) tolerance of a candidate of the exact solvers, as daqp's primal_tol
+TINY_PIVOT = 1e-12  # smaller normalised-row norms are constant rows; smaller determinants are dependent sets
+ACTIVE_TOL = 1e-6  # [row units] a barrier row within this of its bound counts as active
+FALLBACK_REG = 1e-6  # regularisation weight on ‖u‖² and t² of the maximin fallback (keeps its Hessian definite)
+
 __all__ = [
     "BarrierKind",
     "ControllerParams",

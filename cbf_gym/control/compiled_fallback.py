@@ -18,7 +18,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from cbf_gym.control.compiled_filter import F64, B, _bool
-from cbf_gym.control.fallback import _EPS_REG  # the single fallback's regularisation: one number, one place
+from cbf_gym.params import FALLBACK_REG
 
 __all__ = ["compiled_maximin"]
 
@@ -185,5 +185,5 @@ def compiled_maximin(worlds: NDArray[np.intp], a_hat: NDArray[np.float64], b_hat
     """
     codes = np.zeros(kind.shape[0], dtype=np.int64)
     _maximin(np.ascontiguousarray(worlds, dtype=np.int64), a_hat, b_hat, _bool(obstacle_mask), _bool(wall_mask),
-             params, _EPS_REG, u, codes)
+             params, FALLBACK_REG, u, codes)
     kind[worlds] = codes[worlds]

@@ -22,13 +22,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from cbf_gym.core.batched import REDUNDANT_MARGIN, TINY_GRADIENT
-from cbf_gym.solvers.base import ACTIVE_TOL
-from cbf_gym.solvers.batched import _TINY, FEAS_TOL
+from cbf_gym.params import ACTIVE_TOL, FEAS_TOL, REDUNDANT_MARGIN, SHORTCUT_MARGIN, TINY_GRADIENT, TINY_PIVOT
 
-__all__ = ["filter_kernel"]
+__all__ = ["filter_kernel", "kernel_constants", "point_bounds"]
 
-SHORTCUT_MARGIN = 1e-6  # [row units] as cbf_gym.control.controllers
 F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
 
@@ -207,6 +204,12 @@ def _kernel(robot: F64, positions: F64, velocities: F64, radii: F64, obstacle_ma
                 active[e, j] = True
 
 
+def point_bounds(lookahead: float, v_max: float, omega_max: float) -> tuple[float, float]:
+    """Speed [m/s] and acceleration [m/s²] bounds of the point l ahead of the axle under a held (v, ω)."""
+    speed = math.hypot(v_max, lookahead * omega_max)
+    return speed, omega_max * speed
+
+
 def kernel_constants(lookahead: float, radius: float, point_speed: float, point_accel: float, dt: float,
                      alpha: float, sampled_data: bool, v_max: float, omega_max: float,
                      Q: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -241,7 +244,7 @@ def kernel_constants(lookahead: float, radius: float, point_speed: float, point_
     l22 = np.sqrt(P[1, 1] - l21 * l21)
     metric = np.array([1.0 / l11, -l21 / (l11 * l22), 1.0 / l22, Q[0, 0], Q[0, 1], Q[1, 0], Q[1, 1]])
     params = np.array([lookahead, radius, point_speed, point_accel, dt, alpha, 1.0 if sampled_data else 0.0,
-                       v_max, omega_max, FEAS_TOL, _TINY, REDUNDANT_MARGIN, TINY_GRADIENT, SHORTCUT_MARGIN,
+                       v_max, omega_max, FEAS_TOL, TINY_PIVOT, REDUNDANT_MARGIN, TINY_GRADIENT, SHORTCUT_MARGIN,
                        ACTIVE_TOL], dtype=np.float64)
     return params, metric
 

@@ -21,12 +21,11 @@ from cbf_gym.core.certificates import (
     wall_cbf,
 )
 from cbf_gym.core.qp import QPAssembler, QPProblem
-from cbf_gym.params import BARRIER_KINDS, Params
+from cbf_gym.params import BARRIER_KINDS, SHORTCUT_MARGIN, Params
 from cbf_gym.solvers.backends import QPResult, QPSolver, SolveStatus, make_solver
 
 __all__ = ["CLFCBFQP", "brake_action"]
 
-_SHORTCUT_MARGIN = 1e-6  # [row units] a proposal this close to a barrier goes through the solver (active row)
 
 
 def brake_action() -> NDArray[np.float64]:
@@ -238,7 +237,7 @@ class CLFCBFQP:
         norm = np.sqrt(np.einsum("ij,ij->i", a, a))
         np.maximum(norm, 1e-12, out=norm)
         slack /= norm  # in the units of the normalised QP rows
-        if slack.size and slack.min() < _SHORTCUT_MARGIN:
+        if slack.size and slack.min() < SHORTCUT_MARGIN:
             return None
         return QPResult(u=u_ref.copy(), delta=0.0, status=SolveStatus.SOLVED, active=(), h=terms.h, iterations=0,
                         solve_time=time.perf_counter() - t0, objective=0.0, violation=0.0)

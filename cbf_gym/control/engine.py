@@ -25,16 +25,15 @@ from numba import njit
 from numpy.typing import NDArray
 
 from cbf_gym.control.compiled_fallback import _maximin
-from cbf_gym.control.compiled_filter import _kernel, kernel_constants
-from cbf_gym.control.fallback import _EPS_REG
+from cbf_gym.control.compiled_filter import _kernel, kernel_constants, point_bounds
 from cbf_gym.control.horizon_kernels import KIND_NONE, LayerConsts, decide_kernel
 from cbf_gym.control.horizon_layer import HorizonLayer
-from cbf_gym.core.batched import point_bounds
-from cbf_gym.params import Params
+from cbf_gym.params import FALLBACK_REG, Params
 
-__all__ = ["FALLBACK_CODES", "EngineResult", "FilterEngine", "OneWorld", "engine_kernel", "one_world"]
+__all__ = ["FALLBACK_CODES", "FALLBACK_NAMES", "EngineResult", "FilterEngine", "OneWorld", "engine_kernel", "one_world"]
 
 FALLBACK_CODES = {"fallback": 0, "brake": 1, "none": 2}  # what an infeasible world executes
+FALLBACK_NAMES = np.array(["", "maximin", "brake"])  # the info's name of each EngineResult.fallback code
 F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
 _DUMMY_LAYER = LayerConsts(dt=0.1, lookahead=0.0, radius=0.0, margin=0.0, steps=2, chunk=1, search_backups=1,
@@ -127,7 +126,7 @@ def engine_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omask
                 nbad += 1
     if nbad:
         if on_infeasible == 0:
-            _maximin(bad[:nbad], a_hat, b_hat, omask, wmask, kparams, _EPS_REG, u, fallback)
+            _maximin(bad[:nbad], a_hat, b_hat, omask, wmask, kparams, FALLBACK_REG, u, fallback)
         elif on_infeasible == 1:
             for i in range(nbad):
                 u[bad[i], 0], u[bad[i], 1] = 0.0, 0.0

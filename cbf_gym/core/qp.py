@@ -28,12 +28,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cbf_gym.core.certificates import BarrierTerms
+from cbf_gym.params import REDUNDANT_MARGIN, TINY_GRADIENT
 
 __all__ = ["QPAssembler", "QPLayout", "QPProblem"]
 
 INF = np.inf
-_REDUNDANT_MARGIN = 1e-7  # [u units] a row is dropped only if the box satisfies it by this much
-_TINY_GRADIENT = 1e-12  # rows with ‖L_g h‖ below this are not normalised
 
 
 @dataclass(frozen=True)
@@ -224,7 +223,7 @@ class QPAssembler:
             b = barriers.Lfh + barriers.dhdt
             b += alpha * barriers.h
             scale = np.sqrt(np.einsum("ij,ij->i", a, a))
-            np.maximum(scale, _TINY_GRADIENT, out=scale)
+            np.maximum(scale, TINY_GRADIENT, out=scale)
             np.divide(1.0, scale, out=scale)
             a_hat = qp.A[first:first + n, 0:2]
             np.multiply(a, scale[:, None], out=a_hat)
@@ -233,7 +232,7 @@ class QPAssembler:
             mid = 0.5 * (u_lower + u_upper)
             half = 0.5 * (u_upper - u_lower)
             box_min = a_hat @ mid - np.abs(a_hat) @ half
-            qp.l[first:first + n] = np.where(box_min < b + _REDUNDANT_MARGIN, b, -INF)
+            qp.l[first:first + n] = np.where(box_min < b + REDUNDANT_MARGIN, b, -INF)
         box = lay.box_rows
         qp.l[box] = u_lower
         qp.u[box] = u_upper

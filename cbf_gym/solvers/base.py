@@ -16,10 +16,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cbf_gym.core.qp import QPProblem
+from cbf_gym.params import ACTIVE_TOL
 
 __all__ = ["ACTIVE_TOL", "NAN2", "QPResult", "QPSolver", "SolveStatus", "finish", "used_rows"]
 
-ACTIVE_TOL = 1e-6  # [row units] a barrier row within this of its bound counts as active
 NAN2 = np.array([np.nan, np.nan])
 NAN2.setflags(write=False)
 

@@ -25,9 +25,8 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from cbf_gym.control.batched_fallback import FALLBACK_NAMES
 from cbf_gym.control.controllers import CLFCBFQP
-from cbf_gym.control.engine import FilterEngine, one_world
+from cbf_gym.control.engine import FALLBACK_NAMES, FilterEngine, one_world
 from cbf_gym.control.horizon_layer import PLAN_KINDS, HorizonLayer
 from cbf_gym.control.plan_geometry import body_centres
 from cbf_gym.control.predict import Predictor

@@ -1,11 +1,13 @@
-"""The safety filter for vector envs: :class:`~cbf_gym.SafetyFilter`'s one-step QP, batched over worlds.
+"""The safety filter for vector envs: :class:`~cbf_gym.SafetyFilter` over N worlds, on the same engine.
 
 ``VectorSafetyFilter(envs)`` reads one padded :class:`~cbf_gym.SafetyBatch` per step — from
 :meth:`cbf_gym.envs.vector.UnicycleNavVectorEnv.safety_batch`, or stacked from the ``safety_state()`` of
-each env of a ``SyncVectorEnv`` of cbf_gym envs — and filters all N proposals in one numpy pass
-(:class:`cbf_gym.control.batched_filter.BatchedCBFQP`: rows and tightening for N × (M + W) barriers, the
-already-safe shortcut as a mask, a batched exact QP solver, the batched maximin fallback). Each world's
-executed input and ``filter_*`` info equal those of ``SafetyFilter`` on the same world to round-off.
+each env of a ``SyncVectorEnv`` of cbf_gym envs — and filters all N proposals in one compiled call
+(:class:`cbf_gym.control.engine.FilterEngine`: rows and tightening for N × (M + W) barriers, the already-safe
+shortcut, the exact QP, the maximin fallback and the horizon layer). Each world's executed input and ``filter_*``
+info equal those of ``SafetyFilter`` on the same world to round-off. With ``clf=True`` each world's QP (the CLF row
+adds a slack variable) is solved by :class:`~cbf_gym.CLFCBFQP` (daqp) in a Python loop — slower, for the paper's
+controller — and the engine adds the fallback and the layer to those answers.
 """
 
 from __future__ import annotations
@@ -18,9 +20,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
-from cbf_gym.control.batched_fallback import FALLBACK_NAMES
-from cbf_gym.control.batched_filter import BatchedCBFQP
-from cbf_gym.control.engine import FilterEngine
+from cbf_gym.control.controllers import CLFCBFQP
+from cbf_gym.control.engine import FALLBACK_NAMES, FilterEngine
 from cbf_gym.control.horizon_layer import PLAN_KINDS, HorizonLayer
 from cbf_gym.control.predict import Predictor
 from cbf_gym.core.certificates import Walls
@@ -163,8 +164,8 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             self.layer = HorizonLayer(self.params, n, predictor)
         engine_fallback = "none" if on_infeasible == "raise" else on_infeasible
         # the CLF row runs on the batched numpy QP, whose answers the engine takes for the same rows
-        self.kernel = (BatchedCBFQP(self.params, barrier=barrier, clf=True, margin=margin, sampled_data=sampled_data,
-                                    on_infeasible="none") if clf else None)
+        self.clf = [CLFCBFQP(self.params, barrier=barrier, clf=True, margin=margin, shortcut=True,
+                             sampled_data=sampled_data) for _ in range(n)] if clf else None
         self.engine = FilterEngine(self.params, n, barrier=barrier, margin=margin, sampled_data=sampled_data,
                                    on_infeasible=engine_fallback, layer=self.layer)
         self._u_max = np.array([self.params.robot.v_max, self.params.robot.omega_max])
@@ -184,6 +185,9 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             arr[rows] = 0
         if self.layer is not None and rows.any():
             self.layer.reset(rows)
+        if self.clf is not None:
+            for i in np.flatnonzero(rows).tolist():
+                self.clf[i].reset()
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
@@ -238,9 +242,8 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         batch = self._read()
         live = ~self._autoreset
         given, delta = None, None
-        if self.kernel is not None:
-            qp = self.kernel.solve(batch, proposed)
-            given, delta = (qp.u, qp.ok), qp.delta
+        if self.clf is not None:
+            given, delta = self._solve_clf(batch, proposed)
         res = self.engine.step(batch, proposed, live=live, given=given,
                                states=None if self.layer is None else (lambda i: self._state(batch, i)))
         self.solve_stats.add(time.perf_counter() - t0)
@@ -275,6 +278,25 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             "filter_plan_clearance": clearance,
         }
         return executed / self._u_max, info
+
+    def _solve_clf(self, batch: SafetyBatch, proposed: NDArray[np.float64]) -> tuple[tuple[Any, Any], Any]:
+        """Each world's CLF-CBF-QP on daqp (the Python path): ``((u (N, 2), ok (N,)), δ (N,))``."""
+        assert self.clf is not None
+        n = self.num_envs
+        u, ok, delta = np.full((n, 2), np.nan), np.zeros(n, dtype=np.bool_), np.full(n, np.nan)
+        for i, ctrl in enumerate(self.clf):
+            om, wm = batch.obstacle_mask[i], batch.wall_mask[i]
+            walls = Walls(batch.wall_normals[i][wm], batch.wall_offsets[i][wm]) if wm.any() else None
+            rows = int(om.sum()) + int(wm.sum())
+            if rows > ctrl.max_barriers:  # grow the layout once, as the single filter does
+                self.clf[i] = ctrl = CLFCBFQP(self.params, barrier=ctrl.barrier, clf=True, margin=ctrl.margin,
+                                              shortcut=True, sampled_data=ctrl.sampled_data,
+                                              max_barriers=max(rows, 2 * ctrl.max_barriers))
+            res = ctrl.solve(batch.robot[i], batch.goal[i], batch.obstacle_positions[i][om],
+                             batch.obstacle_velocities[i][om], batch.obstacle_radii[i][om], proposed[i], walls)
+            if res.ok:
+                u[i], ok[i], delta[i] = res.u, True, res.delta
+        return (u, ok), delta
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """Filter the actions, step the envs with the safe ones, and add the ``filter_*`` info arrays."""

@@ -6,9 +6,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from oracles.batched_filter import BRAKE, MAXIMIN, BatchedCBFQP
 
 from cbf_gym import SafetyBatch
-from cbf_gym.control.batched_filter import BRAKE, MAXIMIN, BatchedCBFQP
 from cbf_gym.params import Params
 
 _WALL_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
@@ -147,15 +147,16 @@ def test_compiled_rejects_mismatched_shapes() -> None:
         f.solve(replace(batch, wall_mask=batch.wall_mask[:4]), np.zeros((5, 2)))
 
 
-@pytest.mark.parametrize("compiled_fallback", [False, True])
-def test_scalar_filter_equals_the_batched_kernel(compiled_fallback: bool) -> None:
-    """ScalarFilter (N = 1, on views of one SafetyState) gives the numpy kernel's answers, fallback included."""
-    from cbf_gym.control.batched_fallback import FALLBACK_NAMES
-    from cbf_gym.control.batched_scalar import ScalarFilter
+def test_engine_at_n1_equals_the_numpy_kernel() -> None:
+    """The engine at N = 1 (on views of one SafetyState) gives the numpy oracle's answers, fallback included."""
+    from oracles.batched_fallback import FALLBACK_NAMES
+    from oracles.faces import engine_step
+
+    from cbf_gym.control.engine import FilterEngine
     from cbf_gym.core.certificates import Walls
     from cbf_gym.safety_state import SafetyState
 
-    scalar = ScalarFilter(compiled_fallback=compiled_fallback)
+    engine = FilterEngine(Params(), 1)
     ref = BatchedCBFQP(backend="numpy")
     rng = np.random.default_rng(11)
     kinds = set()
@@ -169,12 +170,11 @@ def test_scalar_filter_equals_the_batched_kernel(compiled_fallback: bool) -> Non
                         obstacle_velocities=b.obstacle_velocities[0, om], obstacle_radii=b.obstacle_radii[0, om],
                         previous_action=np.zeros(2), walls=walls, v_max=2.0, omega_max=1.5, dt=0.1)
         u = _proposals(rng, 1, ref.u_max)
-        out = scalar.solve(s, float(u[0, 0]), float(u[0, 1]))
+        uu, ok, shortcut, fallback, active, min_h = engine_step(engine, s, u)
         r = ref.solve(SafetyBatch.stack([s]), u)
-        assert (out.ok, out.shortcut, out.fallback) == (bool(r.ok[0]), bool(r.shortcut[0]),
-                                                        FALLBACK_NAMES[r.fallback[0]]), k
-        np.testing.assert_allclose(out.u, r.u[0], atol=1e-9, rtol=0)
-        assert out.active == tuple(np.flatnonzero(r.active[0]).tolist())
-        assert out.min_h == pytest.approx(float(r.min_h[0]), abs=1e-12)
-        kinds.add("shortcut" if out.shortcut else out.fallback or "qp")
+        assert (ok, shortcut, fallback) == (bool(r.ok[0]), bool(r.shortcut[0]), FALLBACK_NAMES[r.fallback[0]]), k
+        np.testing.assert_allclose(uu, r.u[0], atol=1e-9, rtol=0)
+        assert active == tuple(np.flatnonzero(r.active[0]).tolist())
+        assert min_h == pytest.approx(float(r.min_h[0]), abs=1e-12)
+        kinds.add("shortcut" if shortcut else fallback or "qp")
     assert {"shortcut", "qp", "maximin"} <= kinds

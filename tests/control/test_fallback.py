@@ -3,8 +3,8 @@
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracles.fallback import maximin_action, worst_condition
 
-from cbf_gym.control.fallback import maximin_action, worst_condition
 from cbf_gym.core.certificates import BarrierTerms, point_barriers
 
 U_MAX = np.array([2.0, 1.5])

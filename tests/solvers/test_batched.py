@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracles.batched_qp import project, solve_filter_qp
 
 from cbf_gym.core.certificates import BarrierTerms
 from cbf_gym.core.qp import QPAssembler
 from cbf_gym.params import Params
 from cbf_gym.solvers.backends import DAQPSolver, ReferenceSolver
-from cbf_gym.solvers.batched import project, solve_filter_qp
 
 P = Params()
 C = P.controller

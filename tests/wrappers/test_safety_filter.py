@@ -5,11 +5,11 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
+from oracles.fallback import worst_condition
 
 import cbf_gym
 from agents.policies import CLFPolicy
 from cbf_gym import CLFCBFQP, SafetyFilter
-from cbf_gym.control.fallback import worst_condition
 from cbf_gym.control.simulation import simulate
 from cbf_gym.params import Params
 from cbf_gym.wrappers.safety_filter import EPISODE_KEYS, InfeasibleQPError, sampled_data_drift

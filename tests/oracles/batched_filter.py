@@ -21,17 +21,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cbf_gym.control.batched_fallback import BRAKE, MAXIMIN, NONE, batched_maximin
-from cbf_gym.core.batched import (
+from cbf_gym.params import Params
+from cbf_gym.solvers.base import ACTIVE_TOL
+from oracles.batched_fallback import BRAKE, MAXIMIN, NONE, batched_maximin
+from oracles.batched_qp import solve_filter_qp
+from oracles.batched_rows import (
     batched_clf,
     batched_point_barriers,
     batched_rows,
     batched_tightening,
     point_bounds,
 )
-from cbf_gym.params import Params
-from cbf_gym.solvers.base import ACTIVE_TOL
-from cbf_gym.solvers.batched import solve_filter_qp
 
 __all__ = ["BRAKE", "MAXIMIN", "NONE", "BatchedCBFQP", "BatchedFilterResult"]
 

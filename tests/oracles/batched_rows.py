@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cbf_gym.params import REDUNDANT_MARGIN, TINY_GRADIENT
+
 __all__ = [
     "BatchedBarrierTerms",
     "batched_clf",
@@ -25,8 +27,6 @@ __all__ = [
     "point_bounds",
 ]
 
-REDUNDANT_MARGIN = 1e-7  # [u units] as cbf_gym.core.qp: a row is dropped only if the box satisfies it by this
-TINY_GRADIENT = 1e-12  # rows with ‖L_g h‖ below this are not normalised (as cbf_gym.core.qp)
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from cbf_gym.control.fallback import _EPS_REG  # the single fallback's regularisation: one number, one place
-from cbf_gym.solvers.batched import FEAS_TOL, project
+from cbf_gym.params import FALLBACK_REG as _EPS_REG
+from oracles.batched_qp import FEAS_TOL, project
 
 __all__ = ["BRAKE", "MAXIMIN", "NONE", "batched_maximin", "batched_worst_condition"]
 

@@ -22,10 +22,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cbf_gym.core.certificates import BarrierTerms
+from cbf_gym.params import FALLBACK_REG as _EPS_REG
 
 __all__ = ["FallbackResult", "maximin_action", "worst_condition"]
 
-_EPS_REG = 1e-6  # regularisation weight on ‖u‖² and t² (keeps the Hessian positive definite)
 
 
 @dataclass(frozen=True)

@@ -30,12 +30,12 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
+from cbf_gym.params import FEAS_TOL
+from cbf_gym.params import TINY_PIVOT as _TINY
 from cbf_gym.solvers.base import SolveStatus
 
 __all__ = ["BatchedQPResult", "project", "solve_filter_qp", "solve_qp2"]
 
-FEAS_TOL = 1e-9  # [row units] primal (and dual) tolerance of a candidate, as daqp's primal_tol
-_TINY = 1e-12  # rows with a smaller gradient norm are constant rows; smaller determinants are dependent sets
 _FAR = 1e300  # a padded row's right-hand side (always satisfied, never a candidate)
 _ALL = np.logical_and.reduce  # the ufunc reductions: .all()/.any() go through a Python wrapper first
 _ANY = np.logical_or.reduce
