@@ -1,17 +1,19 @@
-"""The filter engine: one compiled call per step for N worlds — one-step QP, fallback, horizon layer.
+"""The filter engine: one-step QP, fallback and horizon layer for N worlds, compiled (numba).
 
 ``SafetyFilter`` (N = 1) and ``VectorSafetyFilter`` (N worlds) are thin faces of :class:`FilterEngine`. Per step it
-makes one Python → numba call, :func:`engine_kernel`, which for every live world
+runs, for every live world, three compiled stages:
 
-1. assembles the barrier rows of obstacles and walls with their sampled-data tightening and solves the exact
-   2-variable QP (:func:`cbf_gym.control.compiled_filter._kernel`; the already-safe shortcut first), or takes
-   answers a caller solved elsewhere (the CLF row, daqp, OSQP: ``given``) for the *same* rows;
-2. replaces an infeasible QP's NaN answer by the fallback (the maximin input with the walls kept hard,
-   :mod:`cbf_gym.control.compiled_fallback`, or braking), and
-3. with a horizon layer, verifies, searches or backs up (:func:`cbf_gym.control.horizon_kernels.decide_kernel`).
+1. :func:`onestep_kernel`: the barrier rows of obstacles and walls with their sampled-data tightening and the exact
+   2-variable QP (:func:`cbf_gym.control.compiled_filter._kernel`; the already-safe shortcut first), or answers a
+   caller solved elsewhere (the CLF row, daqp, OSQP: ``given``) for the *same* rows; braking where asked;
+2. the maximin fallback of the worlds whose QP is infeasible (walls kept hard,
+   :mod:`cbf_gym.control.compiled_fallback`), only when there are such worlds;
+3. with a horizon layer, :func:`layer_kernel`: verify, search or back up
+   (:func:`cbf_gym.control.horizon_kernels.decide_kernel`).
 
-Buffers are allocated once per scene shape (N, M obstacles, W walls) and reused, so the N = 1 path allocates
-nothing N-shaped per step. The results are views of those buffers, valid until the next step.
+Each stage is compiled on first use, so a cold numba cache compiles only what a filter uses. Buffers are allocated
+once per scene shape (N, M obstacles, W walls) and reused, so the N = 1 path allocates nothing N-shaped per step;
+the results are views of those buffers, valid until the next step.
 """
 
 from __future__ import annotations
@@ -30,14 +32,13 @@ from cbf_gym.control.horizon_kernels import KIND_NONE, LayerConsts, decide_kerne
 from cbf_gym.control.horizon_layer import HorizonLayer
 from cbf_gym.params import FALLBACK_REG, Params
 
-__all__ = ["FALLBACK_CODES", "FALLBACK_NAMES", "EngineResult", "FilterEngine", "OneWorld", "engine_kernel", "one_world"]
+__all__ = ["FALLBACK_CODES", "FALLBACK_NAMES", "EngineResult", "FilterEngine", "OneWorld", "layer_kernel", "one_world",
+           "onestep_kernel"]
 
 FALLBACK_CODES = {"fallback": 0, "brake": 1, "none": 2}  # what an infeasible world executes
 FALLBACK_NAMES = np.array(["", "maximin", "brake"])  # the info's name of each EngineResult.fallback code
 F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
-_DUMMY_LAYER = LayerConsts(dt=0.1, lookahead=0.0, radius=0.0, margin=0.0, steps=2, chunk=1, search_backups=1,
-                           tolerance=0.0)
 
 
 _NO_WALLS = (np.zeros((1, 0, 2)), np.zeros((1, 0)), np.zeros((1, 0), dtype=np.bool_))
@@ -89,24 +90,18 @@ def one_world(s: Any) -> OneWorld:
 
 
 @njit(cache=True, nogil=True)
-def engine_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omask: B, normals: F64, offsets: F64,
-                  wmask: B, speeds: F64, boxes: F64, rebound: NDArray[np.int8], proposed: F64, live: B,
-                  given: bool, given_u: F64, given_ok: B, kparams: F64, metric: F64, on_infeasible: int,
-                  use_layer: bool, lc: LayerConsts, predict: bool, guard_unpredicted: bool,
-                  backups: F64, bq: NDArray[np.complex128], bdev: F64, grid: F64, Q: F64, plan_k: NDArray[np.int64],
-                  plan_pos: NDArray[np.int64], sticky: NDArray[np.int64], cache_v: NDArray[np.complex128],
-                  cache_vn: NDArray[np.complex128], cache_speed: F64, cache_ok: B, u: F64, ok: B, shortcut: B,
-                  active: B, min_h: F64, a_hat: F64, b_hat: F64, used: B, fallback: NDArray[np.int64], guard: B,
-                  answer: F64, track: NDArray[np.complex128], kind: NDArray[np.int8], clear: F64) -> None:
-    """One filter step of N worlds in place (see the module docstring); arguments as :class:`FilterEngine` holds them.
+def onestep_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omask: B, normals: F64, offsets: F64,
+                   wmask: B, proposed: F64, live: B, given: bool, given_u: F64, given_ok: B, kparams: F64, metric: F64,
+                   on_infeasible: int, u: F64, ok: B, shortcut: B, active: B, min_h: F64, a_hat: F64, b_hat: F64,
+                   used: B, fallback: NDArray[np.int64], bad: NDArray[np.int64]) -> int:
+    """The one-step filter of N worlds in place: rows, exact QP (or the ``given`` answers), braking where asked.
 
-    ``fallback`` gets 0 (none), 1 (maximin) or 2 (brake) per world; ``answer`` the one-step filter's input (the QP's
-    answer or its fallback) and ``u`` the executed one (the layer's choice, or ``answer`` without a layer).
+    Returns the number of worlds whose QP is infeasible and that need the caller's fallback (listed in ``bad``);
+    ``fallback`` gets 0 (none) or 2 (brake) here, 1 (maximin) from the caller's :func:`_maximin`.
     """
-    n, m = radii.shape
+    n = radii.shape[0]
     _kernel(robot, positions, velocities, radii, omask, normals, offsets, wmask, proposed, kparams, metric, u, ok,
             shortcut, active, min_h, a_hat, b_hat, used)
-    bad = np.empty(n, dtype=np.int64)
     nbad = 0
     atol = kparams[14]
     for e in range(n):
@@ -119,28 +114,31 @@ def engine_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omask
                 active[e, j] = ok[e] and used[e, j] and a_hat[e, j, 0] * u[e, 0] + a_hat[e, j, 1] * u[e, 1] \
                     - b_hat[e, j] <= atol
         if not ok[e]:
-            if on_infeasible == 2 and not live[e]:  # a world being reset: any finite input will do
+            if on_infeasible == 1 or (on_infeasible == 2 and not live[e]):  # brake; a world being reset: any input
                 u[e, 0], u[e, 1] = 0.0, 0.0
+                fallback[e] = 2 if on_infeasible == 1 else 0
             else:
                 bad[nbad] = e
                 nbad += 1
-    if nbad:
-        if on_infeasible == 0:
-            _maximin(bad[:nbad], a_hat, b_hat, omask, wmask, kparams, FALLBACK_REG, u, fallback)
-        elif on_infeasible == 1:
-            for i in range(nbad):
-                u[bad[i], 0], u[bad[i], 1] = 0.0, 0.0
-                fallback[bad[i]] = 2
+    return nbad
+
+
+@njit(cache=True, nogil=True)
+def layer_kernel(lc: LayerConsts, robot: F64, positions: F64, velocities: F64, radii: F64, omask: B, normals: F64,
+                 offsets: F64, wmask: B, speeds: F64, boxes: F64, rebound: NDArray[np.int8], proposed: F64, live: B,
+                 predict: bool, guard_unpredicted: bool, backups: F64, bq: NDArray[np.complex128], bdev: F64,
+                 grid: F64, Q: F64, plan_k: NDArray[np.int64], plan_pos: NDArray[np.int64], sticky: NDArray[np.int64],
+                 cache_v: NDArray[np.complex128], cache_vn: NDArray[np.complex128], cache_speed: F64, cache_ok: B,
+                 u: F64, ok: B, a_hat: F64, b_hat: F64, guard: B, answer: F64, track: NDArray[np.complex128],
+                 kind: NDArray[np.int8], clear: F64) -> None:
+    """The horizon layer of N worlds on the one-step answers in ``u``: guard rows, then the decision, in place."""
+    n, m = radii.shape
     for e in range(n):
-        answer[e, 0], answer[e, 1] = u[e, 0], u[e, 1]
-        kind[e] = KIND_NONE
-        clear[e] = math.nan
         for j in range(m + offsets.shape[1]):
             guard[e, j] = guard_unpredicted and j < m and omask[e, j] and math.isnan(speeds[e, j])
-    if use_layer and not (on_infeasible == 2 and nbad):  # "none": the face raises, no plan may move
-        decide_kernel(lc, robot, proposed, answer, ok, live, positions, velocities, radii, omask, speeds, boxes,
-                      rebound, normals, offsets, wmask, predict, track, a_hat, b_hat, guard, backups, bq, bdev, grid,
-                      Q, plan_k, plan_pos, sticky, cache_v, cache_vn, cache_speed, cache_ok, u, kind, clear)
+    decide_kernel(lc, robot, proposed, answer, ok, live, positions, velocities, radii, omask, speeds, boxes, rebound,
+                  normals, offsets, wmask, predict, track, a_hat, b_hat, guard, backups, bq, bdev, grid, Q, plan_k,
+                  plan_pos, sticky, cache_v, cache_vn, cache_speed, cache_ok, u, kind, clear)
 
 
 @dataclass
@@ -224,18 +222,16 @@ class FilterEngine:
         self._no_hints = (np.full((n, m), math.nan), np.full((n, m, 4), math.nan), np.zeros((n, m), dtype=np.int8))
         self.result = EngineResult(self._u, self._answer, self._ok, self._shortcut, self._active, self._min_h,
                                    self._fallback, self._kind, self._clear, self._a_hat, self._b_hat)
+        self._bad = np.empty(n, dtype=np.int64)
+        self._onestep_tail = (self.kparams, self.metric, self.on_infeasible, self._u, self._ok, self._shortcut,
+                              self._active, self._min_h, self._a_hat, self._b_hat, self._used, self._fallback,
+                              self._bad)
         if layer is not None:
             layer.cache_ok[:] = False  # new buffers: nothing cached
-            head = (layer.consts, layer.predictors is None, layer.guard_unpredicted, layer.backups, layer._bq,
-                    layer._bdev, layer._grid, layer._q, layer.plan_k, layer.plan_pos, layer.sticky, *self._cache,
-                    layer.cache_ok)
-        else:
-            head = (_DUMMY_LAYER, True, False, *_NO_LAYER, _NO_STATE, _NO_STATE, _NO_STATE, *self._cache,
-                    np.zeros(n, dtype=np.bool_))
-        # every argument after the world's and the step's own: fixed for this shape (one tuple, built once)
-        self._tail = (self.kparams, self.metric, self.on_infeasible, layer is not None, *head, self._u, self._ok,
-                      self._shortcut, self._active, self._min_h, self._a_hat, self._b_hat, self._used,
-                      self._fallback, self._guard, self._answer, self._track, self._kind, self._clear)
+            self._layer_args = (layer.predictors is None, layer.guard_unpredicted, layer.backups, layer._bq,
+                                layer._bdev, layer._grid, layer._q, layer.plan_k, layer.plan_pos, layer.sticky,
+                                *self._cache, layer.cache_ok, self._u, self._ok, self._a_hat, self._b_hat,
+                                self._guard, self._answer, self._track, self._kind, self._clear)
 
     @property
     def track(self) -> NDArray[np.complex128] | None:
@@ -271,12 +267,22 @@ class FilterEngine:
         if layer is not None and layer.predictors is not None:
             layer.user_tracks(batch, live, states, self._track)
         gu, gok = self._no_given if given is None else given
-        engine_kernel(batch.robot, batch.obstacle_positions, batch.obstacle_velocities, radii, batch.obstacle_mask,
-                      batch.wall_normals, offsets, batch.wall_mask, speeds, boxes, rebound, proposed, live,
-                      given is not None, gu, gok, *self._tail)
+        robot, positions, velocities = batch.robot, batch.obstacle_positions, batch.obstacle_velocities
+        omask, normals, wmask = batch.obstacle_mask, batch.wall_normals, batch.wall_mask
+        # three compiled stages, each compiled on first use: the fallback only once a QP is infeasible, the layer
+        # only for a filter that has one (a cold cache then compiles only what is used)
+        nbad = onestep_kernel(robot, positions, velocities, radii, omask, normals, offsets, wmask, proposed, live,
+                              given is not None, gu, gok, *self._onestep_tail)
+        if nbad and self.on_infeasible == FALLBACK_CODES["fallback"]:
+            _maximin(self._bad[:nbad], self._a_hat, self._b_hat, omask, wmask, self.kparams, FALLBACK_REG, self._u,
+                     self._fallback)
+        self._answer[:] = self._u
+        self._kind.fill(KIND_NONE)
+        self._clear.fill(math.nan)
+        if layer is not None and not (nbad and self.on_infeasible == FALLBACK_CODES["none"]):
+            # (with "none" the face raises on an infeasible world: no plan may move)
+            layer_kernel(layer.consts, robot, positions, velocities, radii, omask, normals, offsets, wmask, speeds,
+                         boxes, rebound, proposed, live, *self._layer_args)
         return self.result
 
 
-_NO_LAYER = (np.zeros((1, 1, 2)), np.zeros((1, 2), dtype=np.complex128), np.zeros((1, 1)), np.zeros((1, 2)),
-             np.eye(2))
-_NO_STATE = np.zeros(1, dtype=np.int64)

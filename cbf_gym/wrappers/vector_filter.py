@@ -2,7 +2,7 @@
 
 ``VectorSafetyFilter(envs)`` reads one padded :class:`~cbf_gym.SafetyBatch` per step — from
 :meth:`cbf_gym.envs.vector.UnicycleNavVectorEnv.safety_batch`, or stacked from the ``safety_state()`` of
-each env of a ``SyncVectorEnv`` of cbf_gym envs — and filters all N proposals in one compiled call
+each env of a ``SyncVectorEnv`` of cbf_gym envs — and filters all N proposals in one compiled pass
 (:class:`cbf_gym.control.engine.FilterEngine`: rows and tightening for N × (M + W) barriers, the already-safe
 shortcut, the exact QP, the maximin fallback and the horizon layer). Each world's executed input and ``filter_*``
 info equal those of ``SafetyFilter`` on the same world to round-off. With ``clf=True`` each world's QP (the CLF row
