@@ -134,6 +134,9 @@ def layer_kernel(lc: LayerConsts, robot: F64, positions: F64, velocities: F64, r
     """The horizon layer of N worlds on the one-step answers in ``u``: guard rows, then the decision, in place."""
     n, m = radii.shape
     for e in range(n):
+        answer[e, 0], answer[e, 1] = u[e, 0], u[e, 1]
+        kind[e] = KIND_NONE
+        clear[e] = math.nan
         for j in range(m + offsets.shape[1]):
             guard[e, j] = guard_unpredicted and j < m and omask[e, j] and math.isnan(speeds[e, j])
     decide_kernel(lc, robot, proposed, answer, ok, live, positions, velocities, radii, omask, speeds, boxes, rebound,
@@ -209,13 +212,15 @@ class FilterEngine:
         layer = self.layer
         s1 = layer.steps + 1 if layer is not None else 1
         self._shape = (m, w)
-        self._u, self._answer = np.empty((n, 2)), np.empty((n, 2))
+        self._u = np.empty((n, 2))
+        self._answer = np.empty((n, 2)) if layer is not None else self._u  # without a layer: the executed input
         self._ok, self._shortcut = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
         self._active, self._used = np.empty((n, nr), dtype=np.bool_), np.empty((n, nr), dtype=np.bool_)
         self._guard = np.empty((n, nr), dtype=np.bool_)
         self._min_h, self._clear = np.empty(n), np.empty(n)
         self._a_hat, self._b_hat = np.empty((n, nr, 2)), np.empty((n, nr))
-        self._fallback, self._kind = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int8)
+        self._fallback, self._kind = np.empty(n, dtype=np.int64), np.full(n, KIND_NONE, dtype=np.int8)
+        self._clear.fill(math.nan)
         self._track = np.empty((n, s1, m), dtype=np.complex128)
         self._cache = (np.empty((n, s1, m), dtype=np.complex128), np.empty((n, s1, m), dtype=np.complex128),
                        np.empty((n, m)))
@@ -276,9 +281,6 @@ class FilterEngine:
         if nbad and self.on_infeasible == FALLBACK_CODES["fallback"]:
             _maximin(self._bad[:nbad], self._a_hat, self._b_hat, omask, wmask, self.kparams, FALLBACK_REG, self._u,
                      self._fallback)
-        self._answer[:] = self._u
-        self._kind.fill(KIND_NONE)
-        self._clear.fill(math.nan)
         if layer is not None and not (nbad and self.on_infeasible == FALLBACK_CODES["none"]):
             # (with "none" the face raises on an infeasible world: no plan may move)
             layer_kernel(layer.consts, robot, positions, velocities, radii, omask, normals, offsets, wmask, speeds,

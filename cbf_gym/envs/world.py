@@ -85,13 +85,14 @@ class World:
         self.update_geometry()
 
     def _make_views(self) -> None:
+        self._engine_view: OneWorld | None = None
         self._obs_obstacles = self._obs[N_HEAD:N_HEAD + OBSTACLE_FEATURES * self._k].reshape(self._k, 3, 2)
         self.features = self._buffers[self._current]
         self.rel = self.features[0]
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for name in ("_obs_obstacles", "features", "rel"):  # views: rebuilt, never pickled as copies
+        for name in ("_obs_obstacles", "features", "rel", "_engine_view"):  # views: rebuilt, never pickled as copies
             state.pop(name, None)
         return state
 
@@ -212,9 +213,14 @@ class World:
 
         The same numbers as :meth:`safety_state`, for the filter's hot path; valid until the next step.
         """
-        ob = self.obstacles
-        return OneWorld(np.array(self.pose), ob.z.view(np.float64).reshape(-1, 2),
-                        ob.vz.view(np.float64).reshape(-1, 2), ob.radii, self.walls, *self.hints)
+        view = self._engine_view
+        if view is None:  # the obstacle arrays are updated in place: their views are built once per episode
+            ob = self.obstacles
+            view = self._engine_view = OneWorld(np.array(self.pose), ob.z.view(np.float64).reshape(-1, 2),
+                                                ob.vz.view(np.float64).reshape(-1, 2), ob.radii, self.walls,
+                                                *self.hints)
+        view.robot = np.array((self.pose,))
+        return view
 
     def snapshot_positions(self) -> tuple[complex, NDArray[np.complex128]]:
         """Robot centre and obstacle centres now (for the renderer's trails) [m]."""
