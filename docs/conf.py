@@ -170,6 +170,7 @@ REPORT_TITLES = {
     "experiment/ppo_horizon_400k/results": "PPO through the horizon layer, 400k steps",
     "experiment/previous_ppo_500k/results": "Previous run: PPO through the one-step filter, 500k steps",
     "experiment_300k/results": "Earlier run: PPO through the one-step filter, 300k steps",
+    "experiment/lagrangian/results": "Intervention budget (Lagrangian, 2026-12-17): full table",
 }
 
 
