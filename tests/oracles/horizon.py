@@ -28,7 +28,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from cbf_gym.params import HorizonParams
+from cbf_gym.control.plan_geometry import backup_library, candidate_grid  # construction, not a formula to check
 
 __all__ = [
     "backup_library",
@@ -229,56 +229,3 @@ def single_plan_clearance(pose: NDArray[np.float64], u: NDArray[np.float64], q: 
     best[0] -= math.hypot(v, lookahead * w) * dt * abs(dth) / 8.0
     best[1:] -= dev
     return float(best.min())
-
-
-def backup_library(params: HorizonParams, v_max: float, omega_max: float, dt: float,
-                   steps: int) -> tuple[NDArray[np.float64], list[str]]:
-    """The backup manoeuvres, as input sequences of ``steps`` steps, with a name each.
-
-    Brake; each speed of ``params.backup_speeds`` ahead and astern, straight and at ±ω_max; spin in place
-    at ±ω_max; and two-segment manoeuvres for each of ``params.switch_times``: spin in place, or turn at full
-    speed, then drive straight at full speed (ahead and astern).
-
-    Args:
-        params: Horizon parameters.
-        v_max: [m/s].
-        omega_max: [rad/s].
-        dt: Step [s].
-        steps: Length of each sequence [steps].
-
-    Returns:
-        ``(inputs (K, steps, 2), names)``.
-    """
-    seqs: list[NDArray[np.float64]] = []
-    names: list[str] = []
-
-    def add(name: str, u1: tuple[float, float], n1: int = 0, u0: tuple[float, float] = (0.0, 0.0)) -> None:
-        seq = np.empty((steps, 2))
-        seq[:n1] = u0
-        seq[n1:] = u1
-        seqs.append(seq)
-        names.append(name)
-
-    add("brake", (0.0, 0.0))
-    for f in params.backup_speeds:
-        for sv in (1.0, -1.0):
-            for sw in (0.0, 1.0, -1.0):
-                add(f"arc({sv * f:+g}v, {sw:+g}w)", (sv * f * v_max, sw * omega_max))
-    for sw in (1.0, -1.0):
-        add(f"spin({sw:+g}w)", (0.0, sw * omega_max))
-    for t in params.switch_times:
-        n1 = min(steps, max(1, round(t / dt)))
-        for sw in (1.0, -1.0):
-            for sv in (1.0, -1.0):
-                add(f"spin({sw:+g}w,{t:g}s)+line({sv:+g}v)", (sv * v_max, 0.0), n1, (0.0, sw * omega_max))
-                add(f"arc({sv:+g}v,{sw:+g}w,{t:g}s)+line({sv:+g}v)", (sv * v_max, 0.0), n1,
-                    (sv * v_max, sw * omega_max))
-    return np.stack(seqs), names
-
-
-def candidate_grid(params: HorizonParams, v_max: float, omega_max: float) -> NDArray[np.float64]:
-    """The search's candidate first inputs: a (search_speeds × search_turns) grid over the input box (C, 2)."""
-    v = np.linspace(-v_max, v_max, params.search_speeds)
-    w = np.linspace(-omega_max, omega_max, params.search_turns)
-    vv, ww = np.meshgrid(v, w, indexing="ij")
-    return np.stack((vv.ravel(), ww.ravel()), axis=-1)

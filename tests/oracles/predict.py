@@ -29,14 +29,13 @@ Example:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
+from cbf_gym.control.predict import motion_hints  # what the env hands a filter: data, not a formula
 from cbf_gym.world.motion_kernels import AT_EVENT
-from cbf_gym.world.obstacles import Bouncing, ConstantVelocity, Obstacle, Static, Waypoints
 
 __all__ = [
     "REFLECT",
@@ -53,40 +52,6 @@ __all__ = [
 REFLECT, REVERSE, STOP = 0, 1, 2  # what an obstacle does on its box's boundary
 Complex = NDArray[np.complex128]
 _INF_BOX = (-math.inf, math.inf, -math.inf, math.inf)
-
-
-def motion_hints(obstacles: Sequence[Obstacle]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int8]]:
-    """What a predictor may know of each obstacle's motion, read from the scene's motion models.
-
-    Args:
-        obstacles: The scene's obstacles.
-
-    Returns:
-        ``(speeds (N,) [m/s], boxes (N, 4) [m], rebound (N,))``. ``speed`` is NaN for a motion the rule
-        cannot predict (waypoint loops, multi-point paths, user models): the predictor then uses the
-        reported speed and the walls.
-    """
-    n = len(obstacles)
-    speeds = np.full(n, math.nan)
-    boxes = np.tile(np.array(_INF_BOX), (n, 1))
-    rebound = np.zeros(n, dtype=np.int8)
-    for i, o in enumerate(obstacles):
-        m = o.motion
-        if isinstance(m, Static):
-            speeds[i] = 0.0
-        elif isinstance(m, ConstantVelocity):
-            speeds[i] = m.max_speed
-        elif isinstance(m, Bouncing):
-            lo, hi = m._lo, m._hi  # the box its centre bounces in
-            speeds[i], boxes[i] = m.max_speed, (lo[0], hi[0], lo[1], hi[1])
-        elif isinstance(m, Waypoints) and m.mode in ("pingpong", "stop") and len(m.points) == 2:
-            p = m.points
-            speeds[i] = m.speed
-            boxes[i] = (p[:, 0].min(), p[:, 0].max(), p[:, 1].min(), p[:, 1].max())
-            rebound[i] = REVERSE if m.mode == "pingpong" else STOP
-    for arr in (speeds, boxes, rebound):
-        arr.setflags(write=False)
-    return speeds, boxes, rebound
 
 
 def boxes_from_walls(normals: NDArray[np.float64], offsets: NDArray[np.float64],
