@@ -11,8 +11,6 @@ same N of the same round. Rows:
 * ``native, step path`` — the same env with ``terminate_on_collision=False`` and no time limit: the batched
   step alone (dynamics, obstacle events, sweep, observation), no resets.
 * ``native, PaperStatic-v0`` — the paper's fixed scene (its reset state is copied, not redrawn).
-* ``… numpy path`` — the same two native rows with ``compiled=False``: the numpy reference path instead of
-  the compiled (numba) kernels of :mod:`cbf_gym.envs.vector_compiled` (the default), in the same rounds.
 * ``CartPoleVectorEnv`` — ``gym.make_vec("CartPole-v1", N, "vector_entry_point")``.
 * ``SyncVectorEnv of UnicycleNav-v0`` — ``gym.make_vec(..., vectorization_mode="sync")`` (N ≤ 64).
 * ``one-step filter`` / ``horizon layer`` — hooks: ``cbf_gym.VectorSafetyFilter(env, horizon=0)`` and with
@@ -81,10 +79,6 @@ ROWS: dict[str, tuple[tuple[int, ...], Callable[[int], Any], str]] = {
     "native, step path (no resets)": (SIZES, lambda n: _native(n, terminate_on_collision=False,
                                                                max_episode_steps=10**9), "box"),
     "native, PaperStatic-v0": (SIZES, lambda n: _native(n, env_id="cbf_gym/PaperStatic-v0"), "box"),
-    "native, UnicycleNav-v0, numpy path": (SIZES, lambda n: _native(n, compiled=False), "box"),
-    "native, step path (no resets), numpy path": (SIZES, lambda n: _native(n, compiled=False,
-                                                                          terminate_on_collision=False,
-                                                                          max_episode_steps=10**9), "box"),
     "SyncVectorEnv of UnicycleNav-v0": ((1, 16, 64), lambda n: gym.make_vec(ID, num_envs=n,
                                                                             vectorization_mode="sync"), "box"),
     "one-step filter (VectorSafetyFilter, horizon=0)": (SIZES, lambda n: _filtered(n, 0.0), "box"),
@@ -165,7 +159,7 @@ _COMPILE_SCRIPT = """
 import time
 start = time.perf_counter()
 import gymnasium as gym, numpy as np, cbf_gym
-from cbf_gym.envs import vector_compiled  # numba and the kernels' module (they compile or load on first call)
+from cbf_gym.envs import step_kernels  # numba and the kernels' module (they compile or load on first call)
 imported = time.perf_counter()
 env = gym.make_vec("cbf_gym/UnicycleNav-v0", num_envs=4, vectorization_mode="vector_entry_point")
 env.reset(seed=0)

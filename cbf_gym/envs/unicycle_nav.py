@@ -13,18 +13,15 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from cbf_gym.control.engine import OneWorld
-from cbf_gym.core.dynamics import step_exact
 from cbf_gym.envs.observation import N_HEAD, OBSTACLE_FEATURES, ObservationLayout
 from cbf_gym.envs.render_host import RenderHost
 from cbf_gym.envs.scene_source import SceneSource, resolve_scene
-from cbf_gym.envs.sweep import arc_deviation, pieces_for, swept_clearance, swept_wall_clearance
 from cbf_gym.envs.world import World
 from cbf_gym.params import Params, SimParams, clipped_action
 from cbf_gym.safety_state import SafetyState
 
 __all__ = ["UnicycleNavEnv"]
 
-_SWEEP_TOLERANCE = 1e-5  # [m] accuracy of the refined during-step clearance near contact
 _TRAIL_SECONDS = 4.0  # [s] length of the fading trails drawn by the renderer
 
 
@@ -224,8 +221,7 @@ class UnicycleNavEnv(RenderHost, gym.Env[NDArray[np.float32], NDArray[np.float32
             The first observation and an info dict with the keys of :meth:`step`'s.
         """
         super().reset(seed=seed)
-        self._world = World(self.source.scene(self.np_random), self.params, self.layout,
-                            contained=self.source.config is not None)
+        self._world = World(self.source.scene(self.np_random), self.params, self.layout)
         self._trail.clear()
         if self.render_mode is not None:
             self._trail.append(self._world.snapshot_positions())
@@ -251,7 +247,7 @@ class UnicycleNavEnv(RenderHost, gym.Env[NDArray[np.float32], NDArray[np.float32
         w = self._world if self._world is not None else self._require_world()
         a0, a1 = clipped_action(action)
         before = w.distance_to_goal
-        min_clearance = self._simulate(w, a0 * self._v_max, a1 * self._w_max, a0, a1)
+        min_clearance = w.step(a0 * self._v_max, a1 * self._w_max, (a0, a1))
         collision = min_clearance < 0.0
         success = w.distance_to_goal < self._tol and not collision
         reward = self._reward(before - w.distance_to_goal, collision, success)
@@ -263,28 +259,6 @@ class UnicycleNavEnv(RenderHost, gym.Env[NDArray[np.float32], NDArray[np.float32
         return w.observation(), reward, terminated, False, self._info(collision, success, min_clearance)
 
     # ------------------------------------------------------------------ step template
-    def _simulate(self, w: World, v: float, omega: float, a0: float, a1: float) -> float:
-        """Advance robot and obstacles by dt; return the smallest clearance during the step [m]."""
-        dt, lookahead = self._dt, self._l
-        pose0, centre0, rel0, wall0 = w.pose, w.centre, w.rel, w.wall_clearance
-        w.move_robot(step_exact(pose0, (v, omega), dt).tolist(), (v, omega), (a0, a1))
-        w.obstacles.step(dt)
-        w.update_geometry()
-        deviation = arc_deviation(v, omega, dt, lookahead)
-        best = w.obstacle_sweep_min(rel0, math.hypot(v, lookahead * omega) * dt)
-        if abs(best) < deviation:  # contact undecided on chords while turning: refine on the arc
-            best = float(np.minimum.reduce(swept_clearance(
-                np.array(pose0), v, omega, dt, lookahead, self._r, rel0 + centre0, w.obstacles.z,
-                w.obstacles.radii, pieces_for(deviation, _SWEEP_TOLERANCE))))
-        if w.walls is not None:
-            wall_best = min(wall0, w.wall_clearance)
-            if abs(wall_best) < deviation:
-                wall_best = float(np.minimum.reduce(swept_wall_clearance(
-                    np.array(pose0), v, omega, dt, lookahead, self._r, w.walls.normals, w.walls.offsets,
-                    pieces_for(deviation, _SWEEP_TOLERANCE))))
-            best = min(best, wall_best)
-        return best
-
     def _reward(self, progress: float, collision: bool, success: bool) -> float:
         """Progress toward the goal, minus the time penalty, plus the success bonus / collision penalty."""
         reward = self.progress_weight * progress - self.time_penalty

@@ -17,9 +17,9 @@ from numpy.typing import NDArray
 
 from cbf_gym.core.certificates import Walls
 from cbf_gym.envs.render_host import RenderHost
+from cbf_gym.envs.step_kernels import StepKernels
 from cbf_gym.envs.unicycle_nav import _TRAIL_SECONDS, UnicycleNavEnv
 from cbf_gym.envs.vector_hints import MotionHintRows
-from cbf_gym.envs.vector_kernels import arc_step, observe, row_min, swept_min, wrap_angles
 from cbf_gym.envs.vector_scenes import StagedScenes
 from cbf_gym.params import SimParams, clipped_actions
 from cbf_gym.safety_state import SafetyBatch, SafetyState
@@ -43,10 +43,10 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
     The same task, spaces, rewards, costs and episode ends as the single env (see its docstring), for
     ``num_envs`` worlds at once: robots (N,), obstacles (N, M) padded with a mask, one numpy pass per step for
     the exact arc step, the sampled obstacle motion of every built-in model (:mod:`cbf_gym.world.batched_motion`),
-    the during-step collision sweep against obstacles and walls, rewards, costs and observations. By default
-    the arc step, the obstacle motion, the geometry with the sweep's chords and the observation run as
-    compiled loops over worlds (numba, :mod:`cbf_gym.envs.vector_compiled`: ~2 s to compile on the first
-    call in a fresh environment, cached after); ``compiled=False`` runs the numpy reference path.
+    the during-step collision sweep against obstacles and walls, rewards, costs and observations. The arc
+    step, the geometry with the sweep and the observation are the single env's own compiled loops over worlds
+    (numba, :mod:`cbf_gym.envs.step_kernels`), the obstacle motion :mod:`cbf_gym.world.motion_compiled`
+    (seconds to compile on the first call in a fresh environment, cached on disk after).
 
     **Same semantics as the single env.** World i, reset with ``seed=s``, is the single env reset with
     ``seed=s + i`` (one generator per world; scenes are drawn only at resets, from the single env's own
@@ -68,8 +68,6 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
         num_envs: Number of worlds N, ≥ 1.
         scenario: As the single env's.
         max_episode_steps: Steps before truncation (``gym.make_vec`` passes the registration's).
-        compiled: Step with the compiled (numba) kernels of :mod:`cbf_gym.envs.vector_compiled` (default);
-            ``False``: the numpy reference path (the same numbers to an ulp).
         **kwargs: Every other keyword of :class:`~cbf_gym.envs.unicycle_nav.UnicycleNavEnv` (``level``,
             ``start``/``goal``/``obstacles``, ``params``, ``k_nearest``, reward weights, ``render_mode``…),
             validated by it.
@@ -92,9 +90,7 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
                                           "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, scenario: Any = "random", *, max_episode_steps: int | None = None,
-                 compiled: bool = True, **kwargs: Any) -> None:
-        if not isinstance(compiled, (bool, np.bool_)):
-            raise TypeError(f"compiled must be a bool, got {type(compiled).__name__}")
+                 **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self._single = single = UnicycleNavEnv(scenario, **kwargs)  # validates every argument, as the single env
@@ -124,8 +120,7 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
         self._walls = None if arena is None else Walls.box(*arena)
         m = len(self.source.fixed.obstacles) if self.source.fixed is not None else self.source.config.n_obstacles  # type: ignore[union-attr]
         self._motion = BatchedMotion(n, m, self._dt)
-        self.compiled = bool(compiled)
-        self._kernels: Any = self._compiled_step() if self.compiled else None
+        self._kernels = StepKernels(self._dt, self._l, self._r, self._box, self.layout.distance, self._walls)
         self._rngs: list[np.random.Generator] = []  # one per world, made by the first reset
         self._scenes: list[Scenario | SceneDraw | None] = [None] * n  # random scenes as drawn
         self._staged = StagedScenes(n, m, self._dt, self.source)  # each world's next episode start
@@ -138,9 +133,7 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
         self.prev_done = np.zeros(n, dtype=bool)
         self._obs = np.zeros((n, self.layout.size), dtype=np.float32)
         self._ready = False
-        self._padded = False
         self._rsum = np.zeros((n, m))
-        self._radius_mask = np.zeros((n, m), dtype=np.complex128)
         self._renderer: Any = None
         self._window: Any = None
         self._trail: deque[Any] = deque(maxlen=max(2, round(_TRAIL_SECONDS / sim.dt)))
@@ -212,28 +205,17 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
             raise gym.error.ResetNeeded("call reset() before using the environment")
         a = clipped_actions(actions, self.num_envs)
         v, w = a[:, 0] * self._v_max, a[:, 1] * self._w_max
-        x0, y0, th0 = pose0 = self.pose.T.copy()
+        pose0 = self.pose.copy()
         rel0, centre0, wall0, before = self._rel, self._centre, self._wall_clearance, self._distance
-        if self.compiled:
-            self._kernels.arc(self.pose, v, w)
-        else:
-            x1, y1, th1 = arc_step(x0, y0, th0, v, w, self._dt)
-            self.pose[:, 0], self.pose[:, 1], self.pose[:, 2] = x1, y1, wrap_angles(th1)
+        self._arc(v, w)
         self.action[:, 0], self.action[:, 1] = v, w
         self.normalised[:] = a
         self.steps += 1
-        if self.compiled:
-            self._kernels.advance(self._motion)
-        else:
-            self._motion.step()
+        self._advance()
         resets = np.flatnonzero(self.prev_done)
         if resets.size:
             self._reset_rows(resets)
-        if self.compiled:
-            best = self._geometry_swept((pose0, v, w, rel0, centre0, wall0, self.prev_done))
-        else:
-            self._geometry()
-            best = self._sweep(x0, y0, th0, v, w, rel0, centre0, wall0, self.prev_done)
+        best = self._geometry_swept((pose0, v, w, rel0, centre0, wall0, self.prev_done))
         collision = best < 0.0
         success = (self._distance < self._tol) & ~collision
         pw, tp, sr, cp = self._weights
@@ -267,77 +249,45 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
         self._refresh_rows(rows)
 
     # ------------------------------------------------------------------ step template
-    def _geometry(self) -> None:
-        """Centre, relative obstacle positions, clearances, goal distance and wall clearances (World's)."""
-        if self.compiled:
-            self._geometry_swept(None)
-            return
-        x, y, th = self.pose.T
-        m = self._motion
-        self._cos, self._sin = c, s = np.cos(th), np.sin(th)
-        centre = np.empty(x.shape, dtype=np.complex128)
-        centre.real, centre.imag = x + self._l * c, y + self._l * s
-        self._centre = centre
-        self._rel = rel = m.z - centre[:, None]  # [m] obstacle centres relative to the robot centre
-        self._clearance = np.abs(rel) - self._rsum  # inf on padding
-        self._distance = np.hypot(self.goal[:, 0] - x, self.goal[:, 1] - y)
-        if self._box is not None:
-            x0, x1, y0, y1 = self._box
-            cx, cy, r = centre.real, centre.imag, self._r
-            self._walls4 = walls4 = np.empty((self.num_envs, 4))
-            walls4[:, 0], walls4[:, 1], walls4[:, 2], walls4[:, 3] = a, b, c_, d = (
-                x1 - cx - r, cx - x0 - r, y1 - cy - r, cy - y0 - r)
-            self._wall_clearance = np.minimum(np.minimum(a, b), np.minimum(c_, d))
-        else:
-            self._walls4 = np.full((self.num_envs, 4), self.layout.distance)
-            self._wall_clearance = np.full(self.num_envs, math.inf)
+    def _arc(self, v: NDArray[np.float64], w: NDArray[np.float64]) -> None:
+        """Robots one step along their arcs (in place)."""
+        self._kernels.arc(self.pose, v, w)
 
-    def _sweep(self, x0: NDArray[np.float64], y0: NDArray[np.float64], th0: NDArray[np.float64],
-               v: NDArray[np.float64], w: NDArray[np.float64], rel0: NDArray[np.complex128],
-               centre0: NDArray[np.complex128], wall0: NDArray[np.float64],
-               skip: NDArray[np.bool_]) -> NDArray[np.float64]:
-        """Smallest clearance to any obstacle or wall during the step just taken [m] (the single env's rule)."""
-        m = self._motion
-        return swept_min((x0, y0, th0), v, w, self._dt, self._l, self._r, rel0, centre0, self._rel, m.z, self._rsum,
-                         m.radii, m.mask, wall0, self._wall_clearance, self._walls, skip)
+    def _advance(self) -> None:
+        """Obstacles one step (sampled motion, events)."""
+        self._motion.step()
+
+    def _geometry(self) -> None:
+        """Centre, relative obstacle positions, clearances, goal distance and wall clearances (as World's)."""
+        self._geometry_swept(None)
 
     def _geometry_swept(self, start: tuple[Any, ...] | None) -> NDArray[np.float64]:
-        """The compiled ``_geometry``; given the step's start (see :meth:`CompiledStep.geometry`), its sweep [m]."""
-        g, best = self._kernels.geometry(self.pose, self.goal, self._motion, self._rsum, start)
-        self._cos, self._sin, self._centre, self._rel = g["cos"], g["sin"], g["centre"], g["rel"]
-        self._clearance, self._distance, self._walls4 = g["clearance"], g["distance"], g["walls4"]
-        self._wall_clearance = g["wall_clearance"]
+        """The geometry; given the step's start (see :meth:`StepKernels.geometry`), the step's sweep [m]."""
+        m = self._motion
+        g, best = self._kernels.geometry(self.pose, self.goal, m.z, self._rsum, m.radii, m.mask, start)
+        self._cos, self._sin, self._centre, self._rel = g.cos, g.sin, g.centre, g.rel
+        self._clearance, self._distance, self._walls4 = g.clearance, g.distance, g.walls4
+        self._wall_clearance = g.wall_clearance
         return best
 
     def _start_clearance(self) -> NDArray[np.float64]:
         """Smallest clearance to any obstacle or wall now [m]."""
-        return np.minimum(row_min(self._clearance), self._wall_clearance)
+        return np.minimum(self._clearance.min(axis=1, initial=math.inf), self._wall_clearance)
 
     def _observation(self) -> NDArray[np.float32]:
         m = self._motion
-        k = min(self.layout.k, m.m)
-        if self.compiled:
-            self._kernels.observe(self._obs, self.pose, self.goal, self.normalised, m, k, self._low, self._high)
-            return self._obs.copy()
-        x, y, th = self.pose.T
-        c, s = self._cos, self._sin
-        dx, dy = self.goal[:, 0] - x, self.goal[:, 1] - y
-        order = np.argsort(self._clearance, axis=1, kind="stable")[:, :k]  # nearest first; padding (inf) last
-        real = np.take_along_axis(m.mask, order, axis=1) if self._padded else None
-        observe(self._obs, c * dx + s * dy, c * dy - s * dx, wrap_angles(self.goal[:, 2] - th), self.normalised,
-                c, s, self._walls4, self._rel, m.vz, self._radius_mask, order, real, self._low, self._high)
+        self._kernels.observe(self._obs, self.pose, self.goal, self.normalised, m.vz, m.radii, m.mask,
+                              min(self.layout.k, m.m), self._low, self._high)
         return self._obs.copy()
 
     def _refresh_rows(self, rows: NDArray[np.intp]) -> None:
-        """Per-world constants that change only at resets: contact distances and observation features."""
+        """Per-world constants that change only at resets: the contact distances."""
         m = self._motion
         if self._rsum.shape != m.mask.shape:  # the obstacle arrays grew: every row anew
-            self._rsum, self._radius_mask = np.zeros(m.mask.shape), np.zeros(m.mask.shape, dtype=np.complex128)
+            self._rsum = np.zeros(m.mask.shape)
             rows = np.arange(self.num_envs)
-        self._padded = not m.mask.all()
         mask, radii = m.mask[rows], m.radii[rows]
         self._rsum[rows] = np.where(mask, radii + self._r, -math.inf)  # [m] centre distance at contact
-        self._radius_mask[rows] = radii + 1j * mask  # the observation's radius and mask entries
 
     def _info(self, collision: NDArray[np.bool_], success: NDArray[np.bool_],
               min_clearance: NDArray[np.float64]) -> dict[str, Any]:
@@ -401,11 +351,6 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
     def close_extras(self, **kwargs: Any) -> None:
         """Close the window, if any (safe to call twice)."""
         self._close_window()
-
-    def _compiled_step(self) -> Any:
-        from cbf_gym.envs.vector_compiled import CompiledStep  # numba is imported (kernels loaded from cache) here
-
-        return CompiledStep(self._dt, self._l, self._r, self._box, self.layout.distance, self._walls)
 
     @property
     def goal_tolerance(self) -> float:

@@ -1,8 +1,10 @@
-"""The environment's world: one episode's state, the geometry derived from it, and its hot loop.
+"""The environment's world: one episode's state, the geometry derived from it, and its step.
 
 :class:`World` holds one episode: the robot, the goal, the :class:`~cbf_gym.world.obstacles.ObstacleSet`,
-the walls and the geometry derived from them, kept in preallocated complex arrays so that a step costs
-a few numpy operations. Where scenes come from is :mod:`cbf_gym.envs.scene_source`.
+the walls and the geometry derived from them, as one-world (N = 1) arrays stepped by the vector env's own
+compiled kernels (:mod:`cbf_gym.envs.step_kernels`: arc, geometry, during-step sweep, observation), so the
+single env and world i of the vector env run one implementation. The obstacles move by their set's rule
+(which also runs user-defined motion models). Where scenes come from is :mod:`cbf_gym.envs.scene_source`.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from cbf_gym.control.engine import OneWorld
 from cbf_gym.control.predict import motion_hints
 from cbf_gym.core.certificates import Walls
 from cbf_gym.core.dynamics import wrap_angle
-from cbf_gym.envs.observation import N_HEAD, OBSTACLE_FEATURES
+from cbf_gym.envs.step_kernels import StepKernels
 from cbf_gym.params import Params
 from cbf_gym.safety_state import SafetyState
 from cbf_gym.world._scenario import Scenario
@@ -41,24 +43,19 @@ class World:
         scene: The episode's scene.
         params: All parameters.
         layout: The observation layout.
-        contained: The scene keeps every obstacle and the goal inside its arena, whose diagonal is the
-            observation range (a random scene): while the robot centre is inside too, every entry is
-            within its bounds and clipping is skipped.
     """
 
-    def __init__(self, scene: Scenario, params: Params, layout: ObservationLayout, contained: bool = False) -> None:
+    def __init__(self, scene: Scenario, params: Params, layout: ObservationLayout) -> None:
         r = params.robot
         self.scene = scene
         self.params = params
         self.layout = layout
-        self.contained = contained and scene.arena is not None
         self.lookahead, self.radius, self.dt = r.lookahead, r.radius, params.sim.dt
         self.obstacles = ObstacleSet(scene.obstacles, dt=self.dt)  # motion sampled at the control rate
         self.n = len(self.obstacles)
         self.rsum = self.obstacles.radii + r.radius  # [m] centre distance at contact
         self.hints = motion_hints(self.obstacles.obstacles)  # what a predictor may know (speeds, boxes, rebound)
         self.goal = _read_only(np.asarray(scene.goal, dtype=np.float64).copy())
-        self._goal = (float(self.goal[0]), float(self.goal[1]), float(self.goal[2]))
         x, y, th = (float(a) for a in scene.start)
         self.pose = (x, y, wrap_angle(th))  # rear axle (x [m], y [m], θ [rad])
         self.walls: Walls | None = None
@@ -69,36 +66,35 @@ class World:
             self.box = tuple(float(a) for a in scene.arena)  # type: ignore[assignment]
         self.steps = 0
         self.action = (0.0, 0.0)  # physical (v [m/s], ω [rad/s]) of the last step
-        self.normalised = (0.0, 0.0)
-        # [m] bound on how far any obstacle moves relative to the world in one step
-        self.obstacle_travel = self.obstacles.max_speed * self.dt
-        # Obstacle features, one column per obstacle: relative position, velocity, radius + 1j·mask.
-        # Two buffers alternate, so the previous step's relative positions stay valid for the sweep.
-        self._buffers = [np.zeros((3, self.n), dtype=np.complex128) for _ in range(2)]
-        for buf in self._buffers:
-            buf[2] = self.obstacles.radii + 1j
-        self._current = 0
+        ob = self.obstacles
+        # One-world arrays for the step kernels: views of the set's live arrays (updated in place), no copies.
+        self._pose = np.array([self.pose])
+        self._goal2 = self.goal.reshape(1, 3)
+        self._z, self._vz = ob.z.reshape(1, -1), ob.vz.reshape(1, -1)
+        self._radii = ob.radii.reshape(1, -1)
+        self._rsum2 = self.rsum.reshape(1, -1)
+        self._mask = np.ones((1, self.n), dtype=bool)
+        self._u = np.zeros((2, 1))  # (v, ω) of the step being taken, as (N,) rows
+        self._normalised = np.zeros((1, 2))
+        self._no_skip = np.zeros(1, dtype=bool)
+        self._kernels = StepKernels(self.dt, self.lookahead, self.radius, self.box, layout.distance, self.walls)
         self._low, self._high = layout.bounds()
-        self._obs = np.zeros(layout.size, dtype=np.float32)
+        self._obs = np.zeros((1, layout.size), dtype=np.float32)
         self._k = min(layout.k, self.n)
-        self._make_views()
-        self.update_geometry()
-
-    def _make_views(self) -> None:
         self._engine_view: OneWorld | None = None
-        self._obs_obstacles = self._obs[N_HEAD:N_HEAD + OBSTACLE_FEATURES * self._k].reshape(self._k, 3, 2)
-        self.features = self._buffers[self._current]
-        self.rel = self.features[0]
+        self._geometry(None)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for name in ("_obs_obstacles", "features", "rel", "_engine_view"):  # views: rebuilt, never pickled as copies
-            state.pop(name, None)
+        for name in ("_z", "_vz", "_radii", "_engine_view"):  # views of the set's arrays: rebuilt, never copies
+            state.pop(name)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._make_views()
+        ob = self.obstacles
+        self._z, self._vz, self._radii = ob.z.reshape(1, -1), ob.vz.reshape(1, -1), ob.radii.reshape(1, -1)
+        self._engine_view = None
 
     @property
     def time(self) -> float:
@@ -108,93 +104,44 @@ class World:
     @property
     def state(self) -> NDArray[np.float64]:
         """Rear-axle pose (x [m], y [m], θ [rad]) as a new array."""
-        return np.array(self.pose)
+        return self._pose[0].copy()
 
-    def move_robot(self, pose: list[float], action: tuple[float, float],
-                   normalised: tuple[float, float]) -> None:
-        """Set the robot's new pose (θ wrapped) and the action that got it there."""
-        self.pose = (pose[0], pose[1], wrap_angle(pose[2]))
-        self.action, self.normalised = action, normalised
-        self.steps += 1
+    def step(self, v: float, omega: float, normalised: tuple[float, float]) -> float:
+        """Drive (v [m/s], ω [rad/s]) for ``dt``, move the obstacles, and return the swept clearance [m].
 
-    def update_geometry(self) -> None:
-        """Recompute centre, relative obstacle positions, clearances and goal distance."""
-        x, y, th = self.pose
-        self.cos, self.sin = c, s = math.cos(th), math.sin(th)
-        self.centre = centre = complex(x + self.lookahead * c, y + self.lookahead * s)
-        self._current ^= 1
-        self.features = f = self._buffers[self._current]
-        self.rel = rel = f[0]  # [m] obstacle centres relative to the robot centre (a view)
-        np.subtract(self.obstacles.z, centre, out=rel)
-        f[1] = self.obstacles.vz
-        self.clearance = np.abs(rel) - self.rsum
-        self.order = self.clearance.argsort(kind="stable")  # obstacles, nearest first (ties: lower index first)
-        self.distance_to_goal = math.hypot(self._goal[0] - x, self._goal[1] - y)
-        if self.box is not None:
-            x0, x1, y0, y1 = self.box
-            cx, cy, r = centre.real, centre.imag, self.radius
-            self.walls4 = (x1 - cx - r, cx - x0 - r, y1 - cy - r, cy - y0 - r)
-            self.wall_clearance = min(self.walls4)
-        else:
-            d = self.layout.distance
-            self.walls4 = (d, d, d, d)
-            self.wall_clearance = math.inf
-
-    def obstacle_sweep_min(self, rel0: NDArray[np.complex128], robot_travel: float) -> float:
-        """Smallest clearance to any obstacle during the step just taken, on chords [m].
-
-        Every obstacle moved on the straight chord from its start to its end position (sampled
-        motion), so this is exact for straight driving and within the arc's deviation from its chord
-        when turning. The
-        obstacles are visited nearest first (by clearance at the step's end): an obstacle's
-        clearance during the step is at least its end value less its relative travel, at most
-        ``robot_travel`` plus the fastest obstacle's travel, so the walk stops as soon as the next
-        end value minus that bound cannot beat the best found.
-
-        Args:
-            rel0: Relative positions at the step's start, complex (N,) [m].
-            robot_travel: Length of the robot centre's path in the step [m].
+        The smallest clearance to any obstacle or wall *during* the step (negative: contact), on the true
+        geometry: :meth:`~cbf_gym.envs.step_kernels.StepKernels.geometry`'s sweep.
         """
-        if not self.n:
-            return math.inf
-        travel = robot_travel + self.obstacle_travel
-        clearance, rel, rsum = self.clearance, self.rel, self.rsum
-        best = math.inf
-        for i in self.order.tolist():
-            if float(clearance[i]) - travel >= best:
-                break
-            a = complex(rel0[i])
-            b = complex(rel[i]) - a
-            bb = b.real * b.real + b.imag * b.imag
-            tau = min(1.0, max(0.0, -(a.real * b.real + a.imag * b.imag) / bb)) if bb > 0.0 else 0.0
-            best = min(best, abs(a + tau * b) - float(rsum[i]))
+        pose0 = self._pose.copy()
+        u = self._u
+        u[0, 0], u[1, 0] = v, omega
+        rel0, centre0, wall0 = self._g.rel, self._g.centre, self._g.wall_clearance
+        self._kernels.arc(self._pose, u[0], u[1])
+        self.pose = tuple(self._pose[0].tolist())
+        self.action = (v, omega)
+        self._normalised[0] = normalised
+        self.steps += 1
+        self.obstacles.step(self.dt)
+        return float(self._geometry((pose0, u[0], u[1], rel0, centre0, wall0, self._no_skip))[0])
+
+    def _geometry(self, start: tuple[Any, ...] | None) -> NDArray[np.float64]:
+        g, best = self._kernels.geometry(self._pose, self._goal2, self._z, self._rsum2, self._radii, self._mask, start)
+        self._g = g
+        self.centre = complex(g.centre[0])
+        self.distance_to_goal = float(g.distance[0])
+        self.wall_clearance = float(g.wall_clearance[0])
         return best
 
     def start_clearance(self) -> float:
         """Smallest clearance to any obstacle or wall at the current instant [m]."""
-        best = float(np.minimum.reduce(self.clearance)) if self.n else math.inf
+        best = float(np.minimum.reduce(self._g.clearance[0])) if self.n else math.inf
         return min(best, self.wall_clearance)
 
     def observation(self) -> NDArray[np.float32]:
         """The flat observation (a new array)."""
-        obs = self._obs
-        x, y, th = self.pose
-        gx, gy, gth = self._goal
-        c, s = self.cos, self.sin
-        dx, dy = gx - x, gy - y
-        obs[:N_HEAD] = (c * dx + s * dy, c * dy - s * dx, wrap_angle(gth - th),
-                    self.normalised[0], self.normalised[1], c, s, *self.walls4)
-        k = self._k
-        if k:
-            near = self.features.take(self.order[:k], axis=1)  # (3, k), nearest first
-            near[:2] *= complex(c, -s)  # position and velocity into the robot frame
-            block = self._obs_obstacles  # (k, 3 features, 2 parts) view of the observation
-            block[:, :, 0] = near.real.T
-            block[:, :, 1] = near.imag.T
-        if not (self.contained and self.wall_clearance >= -self.radius):
-            np.minimum(obs, self._high, out=obs)
-            np.maximum(obs, self._low, out=obs)
-        return obs.copy()
+        self._kernels.observe(self._obs, self._pose, self._goal2, self._normalised, self._vz, self._radii, self._mask,
+                              self._k, self._low, self._high)
+        return self._obs[0].copy()
 
     def safety_state(self) -> SafetyState:
         """A read-only snapshot."""
@@ -216,10 +163,10 @@ class World:
         view = self._engine_view
         if view is None:  # the obstacle arrays are updated in place: their views are built once per episode
             ob = self.obstacles
-            view = self._engine_view = OneWorld(np.array(self.pose), ob.z.view(np.float64).reshape(-1, 2),
+            view = self._engine_view = OneWorld(self._pose[0].copy(), ob.z.view(np.float64).reshape(-1, 2),
                                                 ob.vz.view(np.float64).reshape(-1, 2), ob.radii, self.walls,
                                                 *self.hints)
-        view.robot = np.array((self.pose,))
+        view.robot = self._pose.copy()
         return view
 
     def snapshot_positions(self) -> tuple[complex, NDArray[np.complex128]]:

@@ -2,15 +2,14 @@
 
 The batched twin of :class:`~cbf_gym.world.obstacle_set.SampledMotion` for a native vector environment.
 Every world's obstacles sit in one row of complex arrays ``z = x + iy`` [m] and ``vz`` [m/s] (padding
-rows hold zeros and never move). A :meth:`BatchedMotion.step` advances *all* of them with one
-``z += vz·dt`` and then, in one vectorised pass over the few obstacles whose due time has come,
-applies the events and plans the next step with exactly the rule of :mod:`cbf_gym.world.motion_kernels`
-(velocity held over each step; a step that would cross an event — a bounce, a waypoint corner, a
-ping-pong reversal, the end of a stopping path — is shortened to land on it, and the event applies at
-the step's end). The arithmetic is the kernels' own, operation for operation, so a world here and the
-same scene in an :class:`~cbf_gym.world.obstacles.ObstacleSet` agree to rounding (tested to 1e-12).
-The native vector env steps these arrays with a compiled twin of :meth:`BatchedMotion.step`
-(``cbf_gym.envs.vector_compiled.advance_kernel``, tested equal to it): a change of the rule here goes there too.
+rows hold zeros and never move). A :meth:`BatchedMotion.step` advances *all* of them by one call of the
+compiled :func:`~cbf_gym.world.motion_compiled.advance_kernel`: ``z += vz·dt``, then, for the few obstacles
+whose due time has come, the events and the plan of the next step with exactly the rule of
+:mod:`cbf_gym.world.motion_kernels` (velocity held over each step; a step that would cross an event — a
+bounce, a waypoint corner, a ping-pong reversal, the end of a stopping path — is shortened to land on it,
+and the event applies at the step's end). A world here and the same scene in an
+:class:`~cbf_gym.world.obstacles.ObstacleSet` agree to rounding (tested to 1e-12); the numpy form of the rule
+is the tests' oracle (``tests/oracles/batched_motion.py``).
 
 A world's row is loaded from a freshly built :class:`~cbf_gym.world.obstacles.ObstacleSet` (which has
 reset and planned its first step): :meth:`BatchedMotion.load` copies its kernels' state, so the scene
@@ -40,9 +39,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cbf_gym.world.motion_compiled import BOUNCING, LOOP, PASSIVE, PINGPONG, STOP, advance_kernel
 from cbf_gym.world.motion_kernels import (
-    AT_EVENT,
-    EVENT_GUARD,
     BouncingBatch,
     ConstantVelocityBatch,
     StaticBatch,
@@ -57,7 +55,6 @@ if TYPE_CHECKING:
 
 __all__ = ["BOUNCING", "LOOP", "PASSIVE", "PINGPONG", "STOP", "BatchedMotion"]
 
-PASSIVE, BOUNCING, LOOP, PINGPONG, STOP = 0, 1, 2, 3, 4  # motion kinds (PASSIVE: no events, padding too)
 _WAYPOINT_KINDS = {"loop": LOOP, "pingpong": PINGPONG, "stop": STOP}
 
 Index = NDArray[np.intp]
@@ -282,122 +279,10 @@ class BatchedMotion:
         self._make_views()
 
     def step(self) -> None:
-        """Advance every world by ``dt``: straight lines at the held velocities, then the due events."""
-        dt = self.dt
-        self.z += self.vz * dt
-        self.clock += dt
-        due = np.flatnonzero(self.due <= self.clock[:, None])
-        if due.size:
-            self._update(due, dt)
+        """Advance every world by ``dt``: straight lines at the held velocities, then the due events.
 
-    def _update(self, f: Index, dt: float) -> None:
-        """For each due obstacle (flat index ``f``): land on its event point and apply the event if pending; plan."""
-        pend = f[self._f_pending[f]]
-        if pend.size:
-            self._f_z[pend] = self._f_target[pend]  # exact, free of the z += vz·dt rounding
-            self._f_pending[pend] = False
-            self._apply_event(pend)
-        bounce = self._f_kind[f] == BOUNCING
-        if bounce.all():
-            self._plan_bouncing(f, dt)
-        elif not bounce.any():
-            self._plan_waypoints(f, dt)
-        else:
-            self._plan_bouncing(f[bounce], dt)
-            self._plan_waypoints(f[~bounce], dt)
-
-    def _apply_event(self, f: Index) -> None:
-        """Waypoint events: turn onto the next segment, reverse, or stop (a bounce reflects in its plan)."""
-        kind = self._f_kind[f]
-        path = kind != BOUNCING
-        if not path.all():
-            f, kind = f[path], kind[path]
-            if not f.size:
-                return
-        k, sign = self._f_seg[f], self._f_sign[f]
-        last = k == self._f_n_points[f] - 2
-        back = sign < 0
-        if kind.min() == kind.max() and kind[0] == LOOP and not back.any():  # the common case: loops only
-            self._f_seg[f] = np.where(last, 0, k + 1)
-            return
-        stop, pingpong = kind == STOP, kind == PINGPONG
-        turn = pingpong & ~back & last  # reverse at the end
-        home = pingpong & back & (k == 0)  # reverse at the start
-        new_k = np.where((kind == LOOP) & last, 0, np.where(back, k - 1, k + 1))
-        self._f_seg[f] = np.where((stop & last) | turn | home, k, new_k)
-        self._f_stopped[f] |= stop & last
-        self._f_sign[f] = np.where(turn, -1, np.where(home, 1, sign))
-
-    def _hold(self, f: Index, p: NDArray[np.complex128], dt: float, distance: NDArray[np.float64],
-              target: NDArray[np.complex128], velocity: NDArray[np.complex128]) -> None:
-        """Set the velocity held over the coming step and the due time (``EventBatch._hold``, batched)."""
-        speed, clock = self._f_speed[f], self.clock[f // self.m]
-        event = distance <= speed * dt + AT_EVENT  # the event falls in this step: land on it at the end
-        self._f_pending[f] = event
-        d = target - p
-        with np.errstate(invalid="ignore", divide="ignore"):
-            self._f_vz[f] = np.where(event, _complex(d.real / dt, d.imag / dt), velocity)
-            later = clock + (distance - AT_EVENT) / speed - dt - EVENT_GUARD  # inf where no event ahead
-        self._f_target[f] = target  # read only while pending
-        self._f_due[f] = np.where(event, clock + dt - EVENT_GUARD, later)
-
-    def _plan_bouncing(self, f: Index, dt: float) -> None:
-        """``BouncingBatch._plan_one`` for every flat index ``f`` at once."""
-        p = self._f_z[f]
-        x, y = p.real, p.imag
-        v = self._f_nominal[f]
-        vx, vy = v.real.copy(), v.imag.copy()
-        x_lo, x_hi, y_lo, y_hi = self._f_box[f].T
-        # On a wall and moving out of the box: the (landed) event, reflect now.
-        flip_x = ((vx > 0.0) & (x >= x_hi - AT_EVENT)) | ((vx < 0.0) & (x <= x_lo + AT_EVENT))
-        flip_y = ((vy > 0.0) & (y >= y_hi - AT_EVENT)) | ((vy < 0.0) & (y <= y_lo + AT_EVENT))
-        vx[flip_x], vy[flip_y] = -vx[flip_x], -vy[flip_y]
-        v = _complex(vx, vy)
-        self._f_nominal[f] = v
-        with np.errstate(invalid="ignore", divide="ignore"):
-            tx = np.where(vx > 0.0, (x_hi - x) / vx, np.where(vx < 0.0, (x_lo - x) / vx, math.inf))
-            ty = np.where(vy > 0.0, (y_hi - y) / vy, np.where(vy < 0.0, (y_lo - y) / vy, math.inf))
-            t = np.minimum(tx, ty)  # [s] to the next wall contact at the nominal speed
-            finite = t < math.inf
-            xt, yt = x + vx * t, y + vy * t
-        # The contact point: the touching component(s) exactly on the wall, the other inside the box.
-        xt = np.where((vx > 0.0) & (xt >= x_hi - AT_EVENT), x_hi,
-                      np.where((vx < 0.0) & (xt <= x_lo + AT_EVENT), x_lo, np.minimum(np.maximum(xt, x_lo), x_hi)))
-        yt = np.where((vy > 0.0) & (yt >= y_hi - AT_EVENT), y_hi,
-                      np.where((vy < 0.0) & (yt <= y_lo + AT_EVENT), y_lo, np.minimum(np.maximum(yt, y_lo), y_hi)))
-        target = np.where(finite, _complex(xt, yt), p)
-        distance = np.where(finite, self._f_speed[f] * t, math.inf)
-        self._hold(f, p, dt, distance, target, v)
-
-    def _plan_waypoints(self, f: Index, dt: float) -> None:
-        """``WaypointsBatch._plan_one`` for every flat index ``f`` at once (on a waypoint already: take it now)."""
-        p = self._f_z[f]
-        k, forward = self._f_seg[f], self._f_sign[f] > 0
-        target = self._f_points[f, k + forward]  # the next waypoint: the segment's end, or its start going back
-        distance = np.abs(target - p)
-        at = (distance <= AT_EVENT) & ~self._f_stopped[f]
-        if at.any():  # standing on the next waypoint already (rare): take it, look again, as often as needed
-            p, target, distance = p.copy(), target.copy(), distance.copy()
-            active = np.flatnonzero(at)
-            for _ in range(self.p):
-                fa = f[active]
-                p[active] = target[active]
-                self._f_z[fa] = target[active]
-                self._apply_event(fa)
-                moving = ~self._f_stopped[fa]
-                active, fa = active[moving], fa[moving]
-                k = self._f_seg[fa]
-                target[active] = tgt = self._f_points[fa, k + (self._f_sign[fa] > 0)]
-                distance[active] = d = np.abs(tgt - p[active])
-                active = active[d <= AT_EVENT]
-                if not active.size:
-                    break
-            k, forward = self._f_seg[f], self._f_sign[f] > 0
-        seg_v = self._f_seg_velocity[f, k]
-        velocity = np.where(forward, seg_v, -seg_v)
-        stopped = self._f_stopped[f]
-        if stopped.any():
-            velocity = np.where(stopped, 0j, velocity)
-            distance = np.where(stopped, math.inf, distance)
-            target = np.where(stopped, p, target)
-        self._hold(f, p, dt, distance, target, velocity)
+        One call of the compiled :func:`~cbf_gym.world.motion_compiled.advance_kernel` on these arrays.
+        """
+        advance_kernel(self.z, self.vz, self.clock, self.dt, self.kind, self.due, self.pending, self.target,
+                       self.speed, self.nominal, self.box, self.points, self.seg_velocity, self.n_points, self.seg,
+                       self.sign, self.stopped)

@@ -21,8 +21,11 @@ def test_exact_step_matches_fine_rk4(x, y, th, v, w):
     for _ in range(50):
         fine = step_rk4(fine, u, 0.002)
     # the arc formula v/ω·(sin θ1 − sin θ) cancels for tiny turns: its rounding grows as |v/ω|·eps (~1e-9 at
-    # ω·dt ≈ 1e-8, just above the straight-line switch); the tolerance says so
-    tol = 1e-10 + 8 * np.finfo(float).eps * (abs(v / w) if w else 0.0)
+    # ω·dt ≈ 1e-8, just above the straight-line switch); the tolerance says so (below the switch the straight-line
+    # limit is used and no such term applies: a subnormal ω must not make the tolerance infinite)
+    arc = abs(w * 0.1) > 1e-9
+    tol = 1e-10 + 8 * np.finfo(float).eps * (abs(v / w) if arc else 0.0)
+    assert np.isfinite(tol)
     np.testing.assert_allclose(exact, fine, atol=tol)
 
 

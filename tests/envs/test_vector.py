@@ -335,11 +335,11 @@ def test_render_draws_world_zero() -> None:
 @pytest.mark.parametrize("turn", [40.0, 95.0, 150.0, 205.0, 260.0])
 def test_near_contact_while_turning_takes_the_refined_sweep(turn: float, monkeypatch: pytest.MonkeyPatch) -> None:
     """Grazing an obstacle and a wall on a full-rate turn: contact is undecided on chords, the arc is refined."""
-    import cbf_gym.envs.vector_kernels as vector_module
+    import cbf_gym.envs.step_kernels as kernels
 
     refined = []
-    original = vector_module.refine_sweep
-    monkeypatch.setattr(vector_module, "refine_sweep", lambda *a, **k: refined.append(len(a[0])) or original(*a, **k))
+    original = kernels.refine_kernel
+    monkeypatch.setattr(kernels, "refine_kernel", lambda *a, **k: refined.append(len(a[0])) or original(*a, **k))
     params = cbf_gym.Params()
     r, lookahead = params.robot.radius, params.robot.lookahead
     v, w = params.robot.v_max, params.robot.omega_max  # the normalised action (1, 1)

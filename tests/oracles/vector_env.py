@@ -1,9 +1,9 @@
-"""Batched kernels of the native vector env: the arc step, the during-step sweep and the observation.
+"""Oracle: the native vector env's step in numpy (the former ``compiled=False`` path), formula by formula.
 
-Each function is the single env's formula (:mod:`cbf_gym.core.dynamics`, :mod:`cbf_gym.envs.sweep`,
-:class:`cbf_gym.envs.world.World`) applied to N worlds at once, operation for operation, so that world i
-of :class:`~cbf_gym.envs.vector.UnicycleNavVectorEnv` matches a single env to rounding. Arrays carry the
-batch on axis 0; obstacles on axis 1 (padded rows masked by the caller).
+:class:`NumpyVectorEnv` is :class:`~cbf_gym.envs.vector.UnicycleNavVectorEnv` with its compiled stages (arc
+step, obstacle motion, geometry and sweep, observation) replaced by the numpy functions below, the single env's
+formulas (:mod:`cbf_gym.core.dynamics`, ``tests/oracles/sweep.py``) applied to N worlds at once. Arrays carry
+the batch on axis 0; obstacles on axis 1 (padded rows masked by the caller).
 """
 
 from __future__ import annotations
@@ -16,10 +16,13 @@ from numpy.typing import NDArray
 from cbf_gym.core.certificates import Walls
 from cbf_gym.core.dynamics import _SMALL_TURN
 from cbf_gym.envs.observation import N_HEAD, OBSTACLE_FEATURES
-from cbf_gym.envs.sweep import _MAX_PIECES, closest_approach
-from cbf_gym.envs.unicycle_nav import _SWEEP_TOLERANCE
+from cbf_gym.envs.vector import UnicycleNavVectorEnv
+from oracles.batched_motion import numpy_step
+from oracles.sweep import _MAX_PIECES, closest_approach
+from oracles.sweep import SWEEP_TOLERANCE as _SWEEP_TOLERANCE
 
-__all__ = ["arc_step", "observe", "pieces_batch", "refine_sweep", "row_min", "swept_min", "wrap_angles"]
+__all__ = ["NumpyVectorEnv", "arc_step", "observe", "pieces_batch", "refine_sweep", "row_min", "swept_min",
+           "wrap_angles"]
 
 Float = NDArray[np.float64]
 Complex = NDArray[np.complex128]
@@ -223,3 +226,55 @@ def observe(out: NDArray[np.float32], rel_x: Float, rel_y: Float, dth: Float, no
     np.minimum(out, high, out=out)
     np.maximum(out, low, out=out)
     return out
+
+
+class NumpyVectorEnv(UnicycleNavVectorEnv):
+    """The vector env stepped by the numpy functions above (and :func:`numpy_step` for the obstacles)."""
+
+    def _arc(self, v: Float, w: Float) -> None:
+        x0, y0, th0 = self.pose.T
+        x1, y1, th1 = arc_step(x0, y0, th0, v, w, self._dt)
+        self.pose[:, 0], self.pose[:, 1], self.pose[:, 2] = x1, y1, wrap_angles(th1)
+
+    def _advance(self) -> None:
+        numpy_step(self._motion)
+
+    def _geometry_swept(self, start: tuple | None) -> Float:
+        x, y, th = self.pose.T
+        m = self._motion
+        self._cos, self._sin = c, s = np.cos(th), np.sin(th)
+        centre = np.empty(x.shape, dtype=np.complex128)
+        centre.real, centre.imag = x + self._l * c, y + self._l * s
+        self._centre = centre
+        self._rel = rel = m.z - centre[:, None]  # [m] obstacle centres relative to the robot centre
+        self._clearance = np.abs(rel) - self._rsum  # inf on padding
+        self._distance = np.hypot(self.goal[:, 0] - x, self.goal[:, 1] - y)
+        if self._box is not None:
+            x0, x1, y0, y1 = self._box
+            cx, cy, r = centre.real, centre.imag, self._r
+            self._walls4 = walls4 = np.empty((self.num_envs, 4))
+            walls4[:, 0], walls4[:, 1], walls4[:, 2], walls4[:, 3] = a, b, c_, d = (
+                x1 - cx - r, cx - x0 - r, y1 - cy - r, cy - y0 - r)
+            self._wall_clearance = np.minimum(np.minimum(a, b), np.minimum(c_, d))
+        else:
+            self._walls4 = np.full((self.num_envs, 4), self.layout.distance)
+            self._wall_clearance = np.full(self.num_envs, math.inf)
+        if start is None:
+            return self._wall_clearance
+        pose0, v, w, rel0, centre0, wall0, skip = start
+        if rel0.shape != rel.shape:  # the obstacle arrays grew at a reset: new columns are padding
+            rel0 = np.pad(rel0, ((0, 0), (0, rel.shape[1] - rel0.shape[1])))
+        return swept_min(tuple(pose0.T), v, w, self._dt, self._l, self._r, rel0, centre0, rel, m.z, self._rsum,
+                         m.radii, m.mask, wall0, self._wall_clearance, self._walls, skip)
+
+    def _observation(self) -> NDArray[np.float32]:
+        m = self._motion
+        k = min(self.layout.k, m.m)
+        x, y, th = self.pose.T
+        c, s = self._cos, self._sin
+        dx, dy = self.goal[:, 0] - x, self.goal[:, 1] - y
+        order = np.argsort(self._clearance, axis=1, kind="stable")[:, :k]  # nearest first; padding (inf) last
+        real = np.take_along_axis(m.mask, order, axis=1) if not m.mask.all() else None
+        observe(self._obs, c * dx + s * dy, c * dy - s * dx, wrap_angles(self.goal[:, 2] - th), self.normalised,
+                c, s, self._walls4, self._rel, m.vz, m.radii + 1j * m.mask, order, real, self._low, self._high)
+        return self._obs.copy()

@@ -1,18 +1,18 @@
-"""The vector env's compiled (numba) step path against its numpy reference path and the single env."""
+"""The compiled step kernels (both envs) against the numpy oracle of the vector env, and the motion kernel's oracle."""
 
 from __future__ import annotations
 
-import functools
 import pickle
 from typing import Any
 
 import numpy as np
 import pytest
 import test_vector  # the same directory (pytest's default rootdir-less import)
+from oracles.batched_motion import numpy_step
+from oracles.vector_env import NumpyVectorEnv
 from test_vector import ATOL, CASES, CUSTOM, assert_batch_equal, assert_info_equal, run_against_singles
 
-from cbf_gym.envs import UnicycleNavVectorEnv
-from cbf_gym.envs.vector_compiled import advance_kernel
+from cbf_gym.envs import UnicycleNavEnv, UnicycleNavVectorEnv
 from cbf_gym.world.batched_motion import BatchedMotion
 from cbf_gym.world.obstacles import Bouncing, Obstacle, ObstacleSet, Segment, Waypoints
 
@@ -21,10 +21,9 @@ OPEN: dict[str, Any] = {**CUSTOM, "arena": None,
 
 
 def lockstep(kwargs: dict[str, Any], n: int = 4, steps: int = 150, max_steps: int = 40, seed: int = 5) -> int:
-    """Step a compiled and a numpy env with the same actions; compare everything; return the autoresets seen."""
-    fast = UnicycleNavVectorEnv(num_envs=n, max_episode_steps=max_steps, compiled=True, **kwargs)
-    ref = UnicycleNavVectorEnv(num_envs=n, max_episode_steps=max_steps, compiled=False, **kwargs)
-    assert fast.compiled and not ref.compiled
+    """Step the env and its numpy oracle with the same actions; compare everything; return the autoresets seen."""
+    fast = UnicycleNavVectorEnv(num_envs=n, max_episode_steps=max_steps, **kwargs)
+    ref = NumpyVectorEnv(num_envs=n, max_episode_steps=max_steps, **kwargs)
     obs, info = fast.reset(seed=seed)
     ref_obs, ref_info = ref.reset(seed=seed)
     np.testing.assert_allclose(obs, ref_obs, rtol=0, atol=1e-6)
@@ -47,39 +46,37 @@ def lockstep(kwargs: dict[str, Any], n: int = 4, steps: int = 150, max_steps: in
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_compiled_equals_numpy_path(case: str) -> None:
+def test_kernels_equal_the_numpy_oracle(case: str) -> None:
     assert lockstep(CASES[case]) >= 2
 
 
-def test_compiled_equals_numpy_path_in_an_open_scene_and_long_episodes() -> None:
+def test_kernels_equal_the_numpy_oracle_in_an_open_scene_and_long_episodes() -> None:
     lockstep(OPEN, n=2, steps=120, max_steps=60)
     lockstep({**CUSTOM, "terminate_on_collision": False}, n=2, steps=240, max_steps=110)  # every event kind
 
 
-def test_numpy_reference_path_still_matches_single_envs(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(test_vector, "UnicycleNavVectorEnv", functools.partial(UnicycleNavVectorEnv, compiled=False))
+def test_numpy_oracle_matches_single_envs(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(test_vector, "UnicycleNavVectorEnv", NumpyVectorEnv)
     for case in ("custom", "level1"):
         seen = run_against_singles(CASES[case])
         assert seen["autoreset"] >= 2
 
 
 def test_tied_clearances_show_the_lower_index_first() -> None:
-    """Equal clearances (mirror-image obstacles) keep the scene order: a stable sort, as the numpy path's.
-
-    (The single env's ``World`` sorts with numpy's default ``argsort``, which is not stable on AVX-512
-    machines: its order of exact ties is the CPU's; reported to the lead, not compared here.)
-    """
+    """Equal clearances (mirror-image obstacles) keep the scene order: a stable sort, as the oracle's, in both envs."""
     obstacles = [{"position": (3.0, -1.0), "radius": 0.3}, {"position": (3.0, 1.0), "radius": 0.3},
                  {"position": (1.5, 2.5), "radius": 0.3}, {"position": (1.5, -2.5), "radius": 0.3}]
     kwargs = {"start": (0.0, 0.0, 0.0), "goal": (6.0, 0.0, 0.0), "arena": None, "obstacles": obstacles}
-    fast = UnicycleNavVectorEnv(num_envs=1, compiled=True, **kwargs)
-    ref = UnicycleNavVectorEnv(num_envs=1, compiled=False, **kwargs)
+    fast = UnicycleNavVectorEnv(num_envs=1, **kwargs)
+    ref = NumpyVectorEnv(num_envs=1, **kwargs)
     obs, _ = fast.reset(seed=0)
     clearance = fast._clearance[0]
     assert clearance[0] == clearance[1] and clearance[2] == clearance[3] and clearance[2] < clearance[0]
     np.testing.assert_array_equal(obs, ref.reset(seed=0)[0])
     shown_y = obs[0, 12::6]  # each shown obstacle's y in the robot frame: order 2, 3, 0, 1
     np.testing.assert_allclose(shown_y, [2.5, -2.5, -1.0, 1.0], rtol=0, atol=1e-6)
+    single = UnicycleNavEnv(**kwargs)
+    np.testing.assert_array_equal(single.reset(seed=0)[0], obs[0])  # the same kernel, the same ties
 
 
 def _motion_scenes() -> list[list[Obstacle]]:
@@ -99,7 +96,7 @@ def _motion_scenes() -> list[list[Obstacle]]:
     ]
 
 
-def test_motion_kernel_equals_batched_motion_step() -> None:
+def test_motion_kernel_equals_its_numpy_oracle() -> None:
     """Every event kind, also several per step and a waypoint within AT_EVENT of the last: the same state."""
     scenes, dt = _motion_scenes(), 0.1
     ref, fast = BatchedMotion(len(scenes), 1, dt), BatchedMotion(len(scenes), 1, dt)
@@ -108,10 +105,10 @@ def test_motion_kernel_equals_batched_motion_step() -> None:
         fast.load(i, ObstacleSet(scene, dt=dt))
     due_steps = 0
     for _ in range(300):
-        ref.step()
-        due_steps += advance_kernel(fast.z, fast.vz, fast.clock, fast.dt, fast.kind, fast.due, fast.pending,
-                                    fast.target, fast.speed, fast.nominal, fast.box, fast.points, fast.seg_velocity,
-                                    fast.n_points, fast.seg, fast.sign, fast.stopped) > 0
+        numpy_step(ref)
+        due = fast.due.copy()
+        fast.step()
+        due_steps += bool((due <= fast.clock[:, None]).any())
         np.testing.assert_allclose(fast.z, ref.z, rtol=0, atol=1e-12)
         np.testing.assert_allclose(fast.vz, ref.vz, rtol=0, atol=1e-12)
         for name in ("pending", "seg", "sign", "stopped", "kind"):
@@ -122,13 +119,10 @@ def test_motion_kernel_equals_batched_motion_step() -> None:
     assert ref.stopped.any() and (ref.sign < 0).any()  # stops and reversals happened
 
 
-def test_compiled_flag_is_validated_and_survives_pickling() -> None:
-    with pytest.raises(TypeError, match="compiled"):
-        UnicycleNavVectorEnv(num_envs=2, compiled="yes")  # type: ignore[arg-type]
+def test_vector_env_survives_pickling_and_renders_world_0_as_the_single_env() -> None:
     envs = UnicycleNavVectorEnv(num_envs=2, level=1)
     envs.reset(seed=1)
     actions = np.full((2, 2), 0.5, dtype=np.float32)
     envs.step(actions)
     clone = pickle.loads(pickle.dumps(envs))
-    assert clone.compiled
     np.testing.assert_array_equal(clone.step(actions)[0], envs.step(actions)[0])

@@ -1,4 +1,7 @@
-"""Clearance of the robot disc *during* a control step, on the true geometry (pure numpy).
+"""Oracle: clearance of the robot disc *during* a control step, on the true geometry (pure numpy, one world).
+
+The production sweep is compiled (:mod:`cbf_gym.envs.step_kernels`, both envs); this scalar copy, formula by
+formula, checks it.
 
 Over one zero-order-hold step the robot centre (``l`` ahead of the rear axle) follows a circular arc
 and each obstacle moves on the straight chord from its position at the step's start to its position
@@ -36,6 +39,7 @@ __all__ = ["arc_deviation", "closest_approach", "pieces_for", "swept_clearance",
 Complex = NDArray[np.complex128]
 _TINY = 1e-300  # keeps −(a·b)/|b|² finite (0) when an obstacle does not move relative to the robot
 _MAX_PIECES = 256
+SWEEP_TOLERANCE = 1e-5  # [m] as cbf_gym.envs.step_kernels.SWEEP_TOLERANCE (the oracle's own copy)
 
 
 def closest_approach(a: Complex, b: Complex) -> NDArray[np.float64]:

@@ -1,0 +1,155 @@
+"""Obstacle motion of N worlds as one compiled loop (numba): the production form of the sampled-motion rule.
+
+:func:`advance_kernel` steps the padded (N, M) arrays of a :class:`~cbf_gym.world.batched_motion.BatchedMotion`
+by ``dt``: straight lines ``z += vz·dt`` and, for the obstacles whose due time has come, the events (bounces,
+waypoint corners, reversals, stops) and the plan of their next step, with the rule of
+:mod:`cbf_gym.world.motion_kernels` (velocity held over each step; a step that would cross an event is
+shortened to land on it). Both the native vector env and the single env (N = 1) step built-in motion here.
+The numpy form of the same rule is the tests' oracle (``tests/oracles/batched_motion.py``), and a scene
+stepped here agrees with the same :class:`~cbf_gym.world.obstacles.ObstacleSet` to rounding (tested to 1e-12).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from cbf_gym.world.motion_kernels import AT_EVENT, EVENT_GUARD
+
+__all__ = ["BOUNCING", "LOOP", "PASSIVE", "PINGPONG", "STOP", "advance_kernel"]
+
+PASSIVE, BOUNCING, LOOP, PINGPONG, STOP = 0, 1, 2, 3, 4  # motion kinds (PASSIVE: no events, padding too)
+
+F64 = NDArray[np.float64]
+C128 = NDArray[np.complex128]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _hold(e: int, j: int, p: complex, clock: float, dt: float, distance: float, target: complex, velocity: complex,
+          vz: C128, due: F64, pending: NDArray[np.bool_], targets: C128, speed: F64) -> None:
+    """The held velocity of obstacle (e, j): the velocity held over the coming step and its due time."""
+    sp = speed[e, j]
+    event = distance <= sp * dt + AT_EVENT  # the event falls in this step: land on it at the end
+    pending[e, j] = event
+    targets[e, j] = target
+    if event:
+        vz[e, j] = complex((target.real - p.real) / dt, (target.imag - p.imag) / dt)
+        due[e, j] = clock + dt - EVENT_GUARD
+    else:
+        vz[e, j] = velocity
+        due[e, j] = clock + (distance - AT_EVENT) / sp - dt - EVENT_GUARD  # inf where no event ahead
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _path_event(e: int, j: int, kind: int, seg: NDArray[np.intp], sign: NDArray[np.intp],
+                n_points: NDArray[np.intp], stopped: NDArray[np.bool_]) -> None:
+    """A path obstacle's event: next segment, reverse, or stop."""
+    k, sg = seg[e, j], sign[e, j]
+    last = k == n_points[e, j] - 2
+    if kind == LOOP:
+        seg[e, j] = 0 if last else k + 1
+    elif kind == STOP:
+        if last:
+            stopped[e, j] = True
+        else:
+            seg[e, j] = k - 1 if sg < 0 else k + 1
+    elif sg > 0:  # ping-pong forward
+        if last:
+            sign[e, j] = -1
+        else:
+            seg[e, j] = k + 1
+    elif k == 0:
+        sign[e, j] = 1
+    else:
+        seg[e, j] = k - 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def advance_kernel(z: C128, vz: C128, clock: F64, dt: float, kind: NDArray[np.int8], due: F64,
+                   pending: NDArray[np.bool_], target: C128, speed: F64, nominal: C128, box: F64, points: C128,
+                   seg_velocity: C128, n_points: NDArray[np.intp], seg: NDArray[np.intp], sign: NDArray[np.intp],
+                   stopped: NDArray[np.bool_]) -> int:
+    """:meth:`~cbf_gym.world.batched_motion.BatchedMotion.step` on its arrays: ``z += vz·dt``, the clocks, the events.
+
+    Each due obstacle (``due <= clock``) lands on its event point if pending, applies the event and plans its
+    next step, with the batched numpy rule's arithmetic (its events are per obstacle, so a loop over them
+    in row-major order gives the same state).
+
+    Returns:
+        How many obstacles were due.
+    """
+    n, m = z.shape
+    count = 0
+    for e in range(n):
+        t = clock[e] + dt
+        clock[e] = t
+        for j in range(m):
+            q, u = z[e, j], vz[e, j]
+            p = complex(q.real + (u.real * dt - u.imag * 0.0), q.imag + (u.real * 0.0 + u.imag * dt))
+            z[e, j] = p
+            if not due[e, j] <= t:
+                continue
+            count += 1
+            kd = kind[e, j]
+            if pending[e, j]:
+                p = target[e, j]  # exact, free of the z += vz·dt rounding
+                z[e, j] = p
+                pending[e, j] = False
+                if kd != BOUNCING:
+                    _path_event(e, j, kd, seg, sign, n_points, stopped)
+            if kd == BOUNCING:
+                x, y = p.real, p.imag
+                vx, vy = nominal[e, j].real, nominal[e, j].imag
+                x_lo, x_hi, y_lo, y_hi = box[e, j, 0], box[e, j, 1], box[e, j, 2], box[e, j, 3]
+                if (vx > 0.0 and x >= x_hi - AT_EVENT) or (vx < 0.0 and x <= x_lo + AT_EVENT):
+                    vx = -vx  # on a wall and moving out of the box: the (landed) event, reflect now
+                if (vy > 0.0 and y >= y_hi - AT_EVENT) or (vy < 0.0 and y <= y_lo + AT_EVENT):
+                    vy = -vy
+                v = complex(vx, vy)
+                nominal[e, j] = v
+                tx = (x_hi - x) / vx if vx > 0.0 else ((x_lo - x) / vx if vx < 0.0 else math.inf)
+                ty = (y_hi - y) / vy if vy > 0.0 else ((y_lo - y) / vy if vy < 0.0 else math.inf)
+                tc = min(tx, ty)  # [s] to the next wall contact at the nominal speed
+                if tc < math.inf:
+                    xt, yt = x + vx * tc, y + vy * tc
+                    if vx > 0.0 and xt >= x_hi - AT_EVENT:
+                        xt = x_hi
+                    elif vx < 0.0 and xt <= x_lo + AT_EVENT:
+                        xt = x_lo
+                    else:
+                        xt = min(max(xt, x_lo), x_hi)
+                    if vy > 0.0 and yt >= y_hi - AT_EVENT:
+                        yt = y_hi
+                    elif vy < 0.0 and yt <= y_lo + AT_EVENT:
+                        yt = y_lo
+                    else:
+                        yt = min(max(yt, y_lo), y_hi)
+                    _hold(e, j, p, t, dt, speed[e, j] * tc, complex(xt, yt), v, vz, due, pending, target, speed)
+                else:
+                    _hold(e, j, p, t, dt, math.inf, p, v, vz, due, pending, target, speed)
+                continue
+            # a path: on its next waypoint already (rare), take it and look again, as often as needed
+            forward = sign[e, j] > 0
+            tgt = points[e, j, seg[e, j] + (1 if forward else 0)]
+            distance = math.hypot(tgt.real - p.real, tgt.imag - p.imag)
+            if distance <= AT_EVENT and not stopped[e, j]:
+                for _ in range(points.shape[2]):
+                    p = tgt
+                    z[e, j] = p
+                    _path_event(e, j, kd, seg, sign, n_points, stopped)
+                    if stopped[e, j]:
+                        break
+                    tgt = points[e, j, seg[e, j] + (1 if sign[e, j] > 0 else 0)]
+                    distance = math.hypot(tgt.real - p.real, tgt.imag - p.imag)
+                    if distance > AT_EVENT:
+                        break
+                forward = sign[e, j] > 0
+            if stopped[e, j]:
+                _hold(e, j, p, t, dt, math.inf, p, 0j, vz, due, pending, target, speed)
+            else:
+                sv = seg_velocity[e, j, seg[e, j]]
+                _hold(e, j, p, t, dt, distance, tgt, sv if forward else -sv, vz, due, pending, target, speed)
+    return count
