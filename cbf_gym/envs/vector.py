@@ -25,6 +25,7 @@ from cbf_gym.params import SimParams, clipped_actions
 from cbf_gym.safety_state import SafetyBatch, SafetyState
 from cbf_gym.world._scenario import Scenario
 from cbf_gym.world.batched_motion import BatchedMotion
+from cbf_gym.world.obstacle_set import ObstacleSet
 from cbf_gym.world.scene_random import SceneDraw
 
 __all__ = ["UnicycleNavVectorEnv"]
@@ -46,7 +47,10 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
     the during-step collision sweep against obstacles and walls, rewards, costs and observations. The arc
     step, the geometry with the sweep and the observation are the single env's own compiled loops over worlds
     (numba, :mod:`cbf_gym.envs.step_kernels`), the obstacle motion :mod:`cbf_gym.world.motion_compiled`
-    (seconds to compile on the first call in a fresh environment, cached on disk after).
+    (seconds to compile on the first call in a fresh environment, cached on disk after). A fixed scene with
+    user-defined motion models (:class:`~cbf_gym.world.obstacles.MotionModel` subclasses, which no kernel knows)
+    runs too: each world's own :class:`~cbf_gym.world.obstacles.ObstacleSet` moves its obstacles in Python, one
+    set step per world and step (slower: measure with ``benchmarks/bench_vector.py``), the rest stays compiled.
 
     **Same semantics as the single env.** World i, reset with ``seed=s``, is the single env reset with
     ``seed=s + i`` (one generator per world; scenes are drawn only at resets, from the single env's own
@@ -120,6 +124,11 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
         self._walls = None if arena is None else Walls.box(*arena)
         m = len(self.source.fixed.obstacles) if self.source.fixed is not None else self.source.config.n_obstacles  # type: ignore[union-attr]
         self._motion = BatchedMotion(n, m, self._dt)
+        fixed = self.source.fixed
+        # User-defined motion models have no compiled kernel: each world's own set moves them (the Python path).
+        self._external: list[ObstacleSet] = []
+        if fixed is not None and ObstacleSet(fixed.obstacles, dt=self._dt).has_user_models:
+            self._external = [ObstacleSet(fixed.obstacles, dt=self._dt) for _ in range(n)]
         self._kernels = StepKernels(self._dt, self._l, self._r, self._box, self.layout.distance, self._walls)
         self._rngs: list[np.random.Generator] = []  # one per world, made by the first reset
         self._scenes: list[Scenario | SceneDraw | None] = [None] * n  # random scenes as drawn
@@ -242,6 +251,8 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
             self._scenes[i] = scene
         self.pose[rows], self.goal[rows] = staged.pose[rows], staged.goal[rows]
         self._motion.copy_same_rows(rows, staged.motion)
+        for i in rows.tolist() if self._external else ():
+            self._external[i].reset()
         self._hints.copy_same_rows(rows, staged.hints)
         self.action[rows] = 0.0
         self.normalised[rows] = 0.0
@@ -254,8 +265,11 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
         self._kernels.arc(self.pose, v, w)
 
     def _advance(self) -> None:
-        """Obstacles one step (sampled motion, events)."""
+        """Obstacles one step (sampled motion, events; user-defined models by their worlds' sets)."""
         self._motion.step()
+        for i, obstacles in enumerate(self._external):
+            obstacles.step(self._dt)
+            self._motion.write_external(i, obstacles)
 
     def _geometry(self) -> None:
         """Centre, relative obstacle positions, clearances, goal distance and wall clearances (as World's)."""

@@ -83,7 +83,11 @@ class StagedScenes:
         """The fixed scene in every row: its reset state loaded once (one world), then copied."""
         n, rows = len(self.draws), np.arange(len(self.draws))
         one = BatchedMotion(1, self.motion.m, self.motion.dt)
-        one.load(0, ObstacleSet(fixed.obstacles, dt=self.motion.dt))
+        obstacles = ObstacleSet(fixed.obstacles, dt=self.motion.dt)
+        if obstacles.has_user_models:  # moved by each world's own set (the env's Python path)
+            one.load_external(0, obstacles)
+        else:
+            one.load(0, obstacles)
         self.motion.copy_rows(rows, one, 0)
         hints = tuple(np.concatenate([h] * n) for h in motion_hints(fixed.obstacles))
         self.hints.set_rows(rows, [len(fixed.obstacles)] * n, hints, self.motion.m)  # type: ignore[arg-type]

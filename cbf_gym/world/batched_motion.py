@@ -15,8 +15,9 @@ A world's row is loaded from a freshly built :class:`~cbf_gym.world.obstacles.Ob
 reset and planned its first step): :meth:`BatchedMotion.load` copies its kernels' state, so the scene
 reading and the reset rule (waypoint offsets, clamping into boxes) are not written twice. Static,
 constant-velocity, bouncing and waypoint (loop, ping-pong, stop; :class:`~cbf_gym.world.obstacles.Segment`)
-motion are supported; a user-defined :class:`~cbf_gym.world.obstacles.MotionModel` is refused with a
-``TypeError`` (step such scenes with ``gymnasium.vector.SyncVectorEnv``).
+motion are compiled; :meth:`load` refuses a user-defined :class:`~cbf_gym.world.obstacles.MotionModel` with a
+``TypeError``, and :meth:`load_external` takes such a set's state as rows that its own Python rule moves (the vector
+env writes them back each step: slower, one set step per world).
 
 Example:
     >>> from cbf_gym.world.obstacles import Bouncing, Obstacle, ObstacleSet
@@ -137,6 +138,29 @@ class BatchedMotion:
         """
         self._load(np.array([i], dtype=np.intp), [len(obstacles)], obstacles)
 
+    def load_external(self, i: int, obstacles: ObstacleSet) -> None:
+        """Make world ``i`` the positions, velocities and radii of ``obstacles``, moved by the set itself.
+
+        The rows are passive here (never due): after each :meth:`step` their owner overwrites them with the set's
+        own step (:meth:`write_external`) — the path for user-defined motion models, which have no kernel.
+        """
+        if obstacles.dt != self.dt or obstacles.time != 0.0:
+            raise ValueError(f"the set must be freshly reset and planned for dt={self.dt}, got dt {obstacles.dt} "
+                             f"at time {obstacles.time}")
+        n = len(obstacles)
+        if n > self.m:
+            self._grow(n, self.p)
+        self._clear(i)
+        self.clock[i] = 0.0
+        self.write_external(i, obstacles)
+        self.radii[i, :n] = obstacles.radii
+        self.mask[i, :n] = True
+
+    def write_external(self, i: int, obstacles: ObstacleSet) -> None:
+        """World ``i``'s rows take the set's current positions and velocities (see :meth:`load_external`)."""
+        n = len(obstacles)
+        self.z[i, :n], self.vz[i, :n] = obstacles.z, obstacles.vz
+
     def load_scenes(self, rows: Index, scenes: Sequence[Sequence[Obstacle]]) -> None:
         """Start worlds ``rows`` on the obstacles of ``scenes`` (one per row), at t = 0, first step planned.
 
@@ -194,8 +218,8 @@ class BatchedMotion:
             if isinstance(b, (StaticBatch, ConstantVelocityBatch)):
                 continue
             if not isinstance(b, (BouncingBatch, WaypointsBatch)):
-                raise TypeError(f"{type(b).__name__} motion has no batched kernel; the vector env supports the "
-                                "built-in models (use gymnasium.vector.SyncVectorEnv for custom ones)")
+                raise TypeError(f"{type(b).__name__} motion has no compiled kernel: load such a set with "
+                                "load_external (the vector env does, for fixed scenes with user-defined models)")
             f = dest[b.where]
             self._f_due[f], self._f_pending[f], self._f_target[f] = b.due, b.pending, b.target
             self._f_speed[f] = b.speed

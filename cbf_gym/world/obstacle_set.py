@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cbf_gym.params import SimParams
-from cbf_gym.world.motion_kernels import Batch
+from cbf_gym.world.motion_kernels import Batch, GenericBatch
 
 if TYPE_CHECKING:
     from cbf_gym.world.protocols import ObstacleLike
@@ -161,6 +161,11 @@ class ObstacleSet:
     def __setstate__(self, state: dict[str, object]) -> None:
         self.__dict__.update(state)
         self._make_views()
+
+    @property
+    def has_user_models(self) -> bool:
+        """Whether a user-defined :class:`~cbf_gym.world.obstacles.MotionModel` (no compiled kernel) is in the set."""
+        return any(isinstance(b, GenericBatch) for b in self._motion.batches)
 
     def __len__(self) -> int:
         return len(self.obstacles)

@@ -15,7 +15,7 @@ from gymnasium.wrappers import TimeLimit
 import cbf_gym
 from cbf_gym.envs import UnicycleNavEnv, UnicycleNavVectorEnv
 from cbf_gym.safety_state import SafetyBatch
-from cbf_gym.world.obstacles import MotionModel, Obstacle
+from cbf_gym.world.obstacles import Bouncing, MotionModel, Obstacle
 from cbf_gym.world.scenarios import Scenario
 
 ATOL = 1e-9
@@ -263,12 +263,35 @@ class _Wobble(MotionModel):
         self._p = self._p + self._v * dt
 
 
-def test_user_defined_motion_is_refused_with_a_clear_error() -> None:
+class _Turning(MotionModel):
+    """A user-defined model whose velocity turns every step (a curving path, as benchmarks/curving.py's)."""
+
+    def _reset(self) -> None:
+        self._phase = 0.0
+        self._v = np.array([0.6, 0.0])
+
+    def step(self, dt: float) -> None:
+        self._p = self._p + self._v * dt
+        self._phase += 0.4 * dt
+        self._v = 0.6 * np.array([np.cos(self._phase * 3.0), np.sin(self._phase * 3.0)])
+
+
+def test_user_defined_motion_runs_on_the_python_path_as_single_envs() -> None:
+    """World i with user-defined models (moved by its own set) equals the single env seeded s + i, resets included."""
     scene = Scenario(name="wobble", start=np.zeros(3), goal=np.array([3.0, 0.0, 0.0]),
-                     obstacles=(Obstacle(0.3, _Wobble((1.5, 1.0))),), arena=None)
+                     obstacles=(Obstacle(0.3, _Wobble((1.5, 1.0))), Obstacle(0.35, _Turning((1.0, -0.8))),
+                                Obstacle(0.3, Bouncing((2.0, 0.5), (0.4, -0.3), (0.5, 3.0, -1.5, 1.5), 0.3))),
+                     arena=(-1.0, 4.0, -2.0, 2.0))
+    seen = run_against_singles({"scenario": scene}, n=3, steps=120, max_steps=30)
+    assert seen["autoreset"] >= 3
+    turning = seen["velocities"][:, 0, 1]  # world 0's curving obstacle: its velocity changes step by step
+    assert np.ptp(turning[:, 1]) > 0.5
     envs = UnicycleNavVectorEnv(num_envs=2, scenario=scene)
-    with pytest.raises(TypeError, match="SyncVectorEnv"):
-        envs.reset(seed=0)
+    envs.reset(seed=0)
+    envs.step(np.ones((2, 2), np.float32))
+    clone = pickle.loads(pickle.dumps(envs))
+    np.testing.assert_array_equal(clone.step(np.zeros((2, 2), np.float32))[0],
+                                  envs.step(np.zeros((2, 2), np.float32))[0])
 
 
 def test_safety_batch_is_a_read_only_snapshot() -> None:

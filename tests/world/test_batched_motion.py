@@ -140,7 +140,7 @@ def test_bad_input_is_refused() -> None:
     with pytest.raises(ValueError, match="dt"):
         BatchedMotion(1, 1, 0.0)
     motion = BatchedMotion(1, 1, DT)
-    with pytest.raises(TypeError, match="batched kernel"):
+    with pytest.raises(TypeError, match="compiled kernel"):
         motion.load(0, ObstacleSet([Obstacle(0.3, _Custom((0.0, 0.0)))], dt=DT))
     with pytest.raises(ValueError, match=r"dt=0\.1"):
         motion.load(0, ObstacleSet([Obstacle(0.3, Static((0.0, 0.0)))], dt=0.05))
@@ -148,6 +148,24 @@ def test_bad_input_is_refused() -> None:
     stepped.step(DT)
     with pytest.raises(ValueError, match="freshly reset"):
         motion.load(0, stepped)
+    before = motion.z.copy(), motion.mask.copy()
+    with pytest.raises(ValueError, match=r"dt=0\.1"):
+        motion.load_external(0, ObstacleSet([Obstacle(0.3, _Custom((0.0, 0.0)))], dt=0.05))
+    with pytest.raises(ValueError, match="freshly reset"):
+        motion.load_external(0, stepped)
+    np.testing.assert_array_equal(motion.z, before[0])  # a refused load changes nothing
+    np.testing.assert_array_equal(motion.mask, before[1])
+
+
+def test_external_rows_take_the_sets_state_and_grow_the_rows() -> None:
+    custom = ObstacleSet([Obstacle(0.3, _Custom((1.0, 2.0))), Obstacle(0.4, Static((-1.0, 0.5)))], dt=DT)
+    motion = BatchedMotion(2, 1, DT)
+    motion.load_external(1, custom)
+    assert motion.m == 2
+    np.testing.assert_array_equal(motion.z[1], [1.0 + 2.0j, -1.0 + 0.5j])
+    np.testing.assert_array_equal(motion.radii[1], [0.3, 0.4])
+    assert motion.mask.tolist() == [[False, False], [True, True]]
+    assert (motion.kind == 0).all() and np.isinf(motion.due).all()  # passive: the kernel never plans them
 
 
 def test_loading_many_worlds_through_one_set_equals_loading_each() -> None:
@@ -160,5 +178,5 @@ def test_loading_many_worlds_through_one_set_equals_loading_each() -> None:
             np.testing.assert_array_equal(getattr(together, name), getattr(one_by_one, name), err_msg=name)
         together.step()
         one_by_one.step()
-    with pytest.raises(TypeError, match="batched kernel"):
+    with pytest.raises(TypeError, match="compiled kernel"):
         together.load_scenes(np.array([1]), [[Obstacle(0.3, _Custom((0.0, 0.0)))]])
