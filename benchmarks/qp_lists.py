@@ -9,8 +9,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cbf_gym.control.controllers import CLFCBFQP
-from cbf_gym.control.simulation import simulate
 from cbf_gym.core.qp import QPProblem
+from cbf_gym.envs.simulation import simulate
 from cbf_gym.params import Params
 from cbf_gym.world.obstacles import ObstacleSet
 from cbf_gym.world.scenarios import Scenario

@@ -7,9 +7,10 @@ from importlib.metadata import PackageNotFoundError
 from importlib.metadata import version as _version
 
 from cbf_gym.control.controllers import CLFCBFQP
-from cbf_gym.control.simulation import Trajectory, simulate
+from cbf_gym.control.trajectory import Trajectory
 from cbf_gym.core.certificates import Walls
 from cbf_gym.envs import register_envs
+from cbf_gym.envs.simulation import simulate
 from cbf_gym.params import ControllerParams, Params, RobotParams, SimParams, SolverParams
 from cbf_gym.safety_state import SafetyBatch, SafetyState
 from cbf_gym.world.scenarios import Scenario, paper_dynamic, paper_static

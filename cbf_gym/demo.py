@@ -14,7 +14,8 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-from cbf_gym.control.simulation import Trajectory, simulate
+from cbf_gym.control.trajectory import Trajectory
+from cbf_gym.envs.simulation import simulate
 from cbf_gym.params import Params, SolverParams
 from cbf_gym.viz.plots import save_paper_figures
 from cbf_gym.world.scenarios import paper_dynamic, paper_static

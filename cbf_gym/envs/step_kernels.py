@@ -84,11 +84,12 @@ def geometry_kernel(pose: F64, goal: F64, z: C128, rsum: F64, lookahead: float, 
                     far: float, cos: F64, sin: F64, centre: C128, rel: C128, clearance: F64, distance: F64,
                     walls4: F64, wall_clearance: F64, sweep: bool, rel0: C128, wall0: F64, v: F64, w: F64,
                     dt: float, skip: NDArray[np.bool_], best: F64, wall_best: F64, deviation: F64,
-                    refine: NDArray[np.int8]) -> int:
+                    refine: NDArray[np.int8], swept: F64) -> int:
     """Centre, relative obstacles, clearances, goal and wall distances; with ``sweep``, the step's chord sweep.
 
     Outputs ``cos`` … ``wall_clearance`` are written for all worlds; with ``sweep``, also the chord minima
-    ``best`` (obstacles, ``inf`` with none) and ``wall_best``, the arcs' ``deviation`` and ``refine``
+    ``best`` (obstacles, ``inf`` with none), each obstacle's own ``swept`` (N, M), and ``wall_best``, the arcs'
+    ``deviation`` and ``refine``
     (bit 1: obstacles undecided, bit 2: walls; never for ``skip`` worlds). ``box`` is the arena
     (x_lo, x_hi, y_lo, y_hi) [m], or empty (no walls: ``walls4`` = ``far``, wall clearances ``inf``).
 
@@ -120,6 +121,7 @@ def geometry_kernel(pose: F64, goal: F64, z: C128, rsum: F64, lookahead: float, 
                 tau = min(max(-ab / (bb + TINY), 0.0), 1.0)
                 gx, gy = ar + tau * br, ai + tau * bi
                 gap = math.sqrt(gx * gx + gy * gy) - rsum[e, j]
+                swept[e, j] = gap
                 if gap < obs_min:
                     obs_min = gap
         if walled:
@@ -206,13 +208,15 @@ def observe_kernel(out: NDArray[np.float32], pose: F64, goal: F64, normalised: F
 @njit(cache=True, nogil=True, error_model="numpy")
 def refine_kernel(rows: NDArray[np.intp], refine: NDArray[np.int8], pose0: F64, v: F64, w: F64, dt: float,
                   lookahead: float, radius: float, deviation: F64, z0: C128, z1: C128, radii: F64,
-                  mask: NDArray[np.bool_], normals: F64, offsets: F64, best: F64, wall_best: F64) -> None:
+                  mask: NDArray[np.bool_], normals: F64, offsets: F64, best: F64, wall_best: F64,
+                  swept: F64) -> None:
     """The arc cut into exact sample points where the chord sweep left contact undecided (``refine`` bits).
 
     For world ``e`` in ``rows``: ``pieces`` = ⌈√(deviation / :data:`SWEEP_TOLERANCE`)⌉ (1 to
     :data:`MAX_PIECES`) chords of the centre's true arc, each obstacle on its chord from ``z0`` to ``z1``
     (sampled motion), closest approach per chord; walls at the sample points (a wall's clearance is linear in
-    the centre). Overwrites ``best`` (bit 1) and ``wall_best`` (bit 2) with the refined minima [m].
+    the centre). Overwrites ``best`` (bit 1; each obstacle's ``swept`` too) and ``wall_best`` (bit 2) with the
+    refined minima [m].
     """
     m = z0.shape[1]
     for e in rows:
@@ -221,6 +225,9 @@ def refine_kernel(rows: NDArray[np.intp], refine: NDArray[np.int8], pose0: F64, 
         x, y, th, ve, we = pose0[e, 0], pose0[e, 1], pose0[e, 2], v[e], w[e]
         obs_min, wall_min = math.inf, math.inf
         px, py = 0.0, 0.0
+        if refine[e] & 1:
+            for j in range(m):
+                swept[e, j] = math.inf
         for k in range(pieces + 1):
             if k:
                 xk, yk, thk = _arc(x, y, th, ve, we, dt * k / pieces)
@@ -244,6 +251,8 @@ def refine_kernel(rows: NDArray[np.intp], refine: NDArray[np.int8], pose0: F64, 
                     bi = z0[e, j].imag + t1 * d.imag - cy - ai
                     tau = min(max(-(ar * br + ai * bi) / (br * br + bi * bi + TINY), 0.0), 1.0)
                     gap = math.hypot(ar + tau * br, ai + tau * bi) - radius - radii[e, j]
+                    if gap < swept[e, j]:
+                        swept[e, j] = gap
                     if gap < obs_min:
                         obs_min = gap
             px, py = cx, cy
@@ -257,7 +266,7 @@ class Geometry:
     """One step's geometry buffers for N worlds and M obstacle rows (written by :func:`geometry_kernel`)."""
 
     __slots__ = ("best", "centre", "clearance", "cos", "deviation", "distance", "refine", "rel", "sin",
-                 "skip", "wall_best", "wall_clearance", "walls4")
+                 "skip", "swept", "wall_best", "wall_clearance", "walls4")
 
     def __init__(self, n: int, m: int) -> None:
         for name in ("cos", "sin", "distance", "wall_clearance", "best", "wall_best", "deviation"):
@@ -265,6 +274,7 @@ class Geometry:
         self.centre = np.zeros(n, dtype=np.complex128)
         self.rel = np.zeros((n, m), dtype=np.complex128)
         self.clearance = np.zeros((n, m))
+        self.swept = np.zeros((n, m))  # each obstacle's clearance during the last step [m]
         self.walls4 = np.zeros((n, 4))
         self.refine = np.zeros(n, dtype=np.int8)
         self.skip = np.ones(n, dtype=bool)
@@ -325,14 +335,14 @@ class StepKernels:
         flagged = geometry_kernel(pose, goal, z, rsum, self.lookahead, self.radius, self.box, self.far,
                                   g.cos, g.sin, g.centre, g.rel, g.clearance, g.distance, g.walls4, g.wall_clearance,
                                   start is not None, rel0, wall0, v, w, self.dt, skip, g.best, g.wall_best,
-                                  g.deviation, g.refine)
+                                  g.deviation, g.refine, g.swept)
         if start is None:
             return g, g.best
         best, wall_best = g.best.copy(), g.wall_best
         if flagged:  # contact undecided on chords while turning: refine on the arc (rare)
             refine_kernel(np.flatnonzero(g.refine), g.refine, pose0, v, w, self.dt, self.lookahead, self.radius,
                           g.deviation, rel0 + centre0[:, None], z, radii, mask, self.normals, self.offsets, best,
-                          wall_best)
+                          wall_best, g.swept)
         np.minimum(best, wall_best, out=best)
         return g, best
 

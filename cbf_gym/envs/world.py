@@ -132,6 +132,14 @@ class World:
         self.wall_clearance = float(g.wall_clearance[0])
         return best
 
+    def swept_clearances(self) -> NDArray[np.float64]:
+        """Each obstacle's smallest clearance during the last :meth:`step` (M,) [m] (a new array).
+
+        Exact on chords of the relative motion, refined on the arc where the step's contact was undecided (within
+        the arc's deviation from its chord, at most ``L·|Δθ|/8``, of another obstacle's value otherwise).
+        """
+        return self._g.swept[0].copy()
+
     def start_clearance(self) -> float:
         """Smallest clearance to any obstacle or wall at the current instant [m]."""
         best = float(np.minimum.reduce(self._g.clearance[0])) if self.n else math.inf

@@ -1,6 +1,6 @@
 """Matplotlib figures of logged trajectories (the paper's Fig. 1–4). Plotting only reads data.
 
-Every function takes a :class:`~cbf_gym.control.simulation.Trajectory` and an optional ``ax``; matplotlib is
+Every function takes a :class:`~cbf_gym.control.trajectory.Trajectory` and an optional ``ax``; matplotlib is
 imported lazily so the rest of the package never needs it.
 """
 
@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from cbf_gym.control.simulation import Trajectory
+from cbf_gym.control.trajectory import Trajectory
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

@@ -11,11 +11,10 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
-from oracles.sweep import arc_deviation, swept_wall_clearance
+from oracles.sweep import arc_deviation, step_clearance, swept_wall_clearance
 
 import cbf_gym
 from cbf_gym import CLFCBFQP, Params, SafetyState, SimParams, Walls, paper_static, simulate
-from cbf_gym.control.simulation import step_clearance
 from cbf_gym.envs import ENV_IDS, UnicycleNavEnv, register_envs
 from cbf_gym.world.scenarios import LEVELS, random_scene
 

@@ -34,7 +34,8 @@ from numpy.typing import NDArray
 
 from cbf_gym.core.dynamics import robot_centre, step_exact
 
-__all__ = ["arc_deviation", "closest_approach", "pieces_for", "swept_clearance", "swept_wall_clearance"]
+__all__ = ["arc_deviation", "closest_approach", "pieces_for", "step_clearance", "swept_clearance",
+           "swept_wall_clearance"]
 
 Complex = NDArray[np.complex128]
 _TINY = 1e-300  # keeps −(a·b)/|b|² finite (0) when an obstacle does not move relative to the robot
@@ -143,3 +144,25 @@ def swept_wall_clearance(state: NDArray[np.float64], v: float, omega: float, dt:
     c = _centres(state, v, omega, dt, lookahead, pieces)
     dots = np.outer(c.real, normals[:, 0]) + np.outer(c.imag, normals[:, 1])  # (pieces + 1, W)
     return (offsets[None, :] - dots).min(axis=0) - robot_radius
+
+
+def step_clearance(state: NDArray[np.float64], u: NDArray[np.float64], dt: float, lookahead: float,
+                   robot_radius: float, obs_start: NDArray[np.float64], obs_end: NDArray[np.float64],
+                   radii: NDArray[np.float64], substeps: int = 10) -> NDArray[np.float64]:
+    """Smallest signed clearance to each obstacle over one held-control step, sampled at ``substeps`` + 1 instants.
+
+    The robot follows its exact arc; obstacles move linearly from ``obs_start`` to ``obs_end`` (the former
+    ``simulate``'s check: a coarse, independent reference).
+
+    Returns:
+        Per-obstacle minimum of ‖centre − z_i‖ − (r_robot + r_i) over the samples [m], shape (N,).
+    """
+    best = np.full(radii.shape[0], np.inf)
+    for k in range(substeps + 1):
+        tau = k / substeps
+        s = step_exact(state, u, tau * dt) if k else state
+        c = robot_centre(s, lookahead)
+        z = obs_start + tau * (obs_end - obs_start)
+        d = np.hypot(c[0] - z[:, 0], c[1] - z[:, 1]) - (robot_radius + radii)
+        best = np.minimum(best, d)
+    return best

@@ -10,7 +10,7 @@ from oracles.fallback import worst_condition
 import cbf_gym
 from agents.policies import CLFPolicy
 from cbf_gym import CLFCBFQP, SafetyFilter
-from cbf_gym.control.simulation import simulate
+from cbf_gym.envs.simulation import simulate
 from cbf_gym.params import Params
 from cbf_gym.wrappers.safety_filter import EPISODE_KEYS, InfeasibleQPError, sampled_data_drift
 
