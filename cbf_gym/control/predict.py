@@ -45,6 +45,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from cbf_gym.world.motion_compiled import wall_contact
 from cbf_gym.world.motion_kernels import AT_EVENT
 from cbf_gym.world.obstacles import Bouncing, ConstantVelocity, Obstacle, Static, Waypoints
 
@@ -116,25 +117,10 @@ def _predict_step(z: complex, v: complex, vn: complex, speed: float, x_lo: float
                 vx = -vx
             if out_y:
                 vy = -vy
-    tx = (x_hi - x) / vx if vx > 0.0 else ((x_lo - x) / vx if vx < 0.0 else math.inf)
-    ty = (y_hi - y) / vy if vy > 0.0 else ((y_lo - y) / vy if vy < 0.0 else math.inf)
-    t = min(tx, ty)
+    t, xt, yt = wall_contact(x, y, vx, vy, x_lo, x_hi, y_lo, y_hi)
     vn1 = complex(vx, vy)
     if t == math.inf or speed * t > speed * dt + AT_EVENT:
         return z1, vn1, vn1
-    xt, yt = x + vx * t, y + vy * t
-    if vx > 0.0 and xt >= x_hi - AT_EVENT:
-        xt = x_hi
-    elif vx < 0.0 and xt <= x_lo + AT_EVENT:
-        xt = x_lo
-    else:
-        xt = min(max(xt, x_lo), x_hi)
-    if vy > 0.0 and yt >= y_hi - AT_EVENT:
-        yt = y_hi
-    elif vy < 0.0 and yt <= y_lo + AT_EVENT:
-        yt = y_lo
-    else:
-        yt = min(max(yt, y_lo), y_hi)
     return z1, (complex(xt, yt) - z1) / dt, vn1
 
 

@@ -19,12 +19,42 @@ from numpy.typing import NDArray
 
 from cbf_gym.world.motion_kernels import AT_EVENT, EVENT_GUARD
 
-__all__ = ["BOUNCING", "LOOP", "PASSIVE", "PINGPONG", "STOP", "advance_kernel"]
+__all__ = ["BOUNCING", "LOOP", "PASSIVE", "PINGPONG", "STOP", "advance_kernel", "wall_contact"]
 
 PASSIVE, BOUNCING, LOOP, PINGPONG, STOP = 0, 1, 2, 3, 4  # motion kinds (PASSIVE: no events, padding too)
 
 F64 = NDArray[np.float64]
 C128 = NDArray[np.complex128]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _clamp_contact(q: float, vq: float, lo: float, hi: float) -> float:
+    """One coordinate of a box contact point: on the wall it moves toward (within AT_EVENT), else inside the box."""
+    if vq > 0.0 and q >= hi - AT_EVENT:
+        return hi
+    if vq < 0.0 and q <= lo + AT_EVENT:
+        return lo
+    return min(max(q, lo), hi)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def wall_contact(x: float, y: float, vx: float, vy: float, x_lo: float, x_hi: float, y_lo: float,
+                 y_hi: float) -> tuple[float, float, float]:
+    """When and where a centre at (x, y) moving at (vx, vy) next touches its box (x_lo, x_hi, y_lo, y_hi).
+
+    The bouncing rule's event, shared by the env's motion (:func:`advance_kernel`) and the layer's prediction
+    (:mod:`cbf_gym.control.predict`).
+
+    Returns:
+        ``(t [s], x_t [m], y_t [m])``: the time to contact (``inf`` when never), and the contact point, the touching
+        component(s) exactly on the wall, the other inside the box (``(x, y)`` when never).
+    """
+    tx = (x_hi - x) / vx if vx > 0.0 else ((x_lo - x) / vx if vx < 0.0 else math.inf)
+    ty = (y_hi - y) / vy if vy > 0.0 else ((y_lo - y) / vy if vy < 0.0 else math.inf)
+    t = min(tx, ty)
+    if t == math.inf:
+        return t, x, y
+    return t, _clamp_contact(x + vx * t, vx, x_lo, x_hi), _clamp_contact(y + vy * t, vy, y_lo, y_hi)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -110,23 +140,8 @@ def advance_kernel(z: C128, vz: C128, clock: F64, dt: float, kind: NDArray[np.in
                     vy = -vy
                 v = complex(vx, vy)
                 nominal[e, j] = v
-                tx = (x_hi - x) / vx if vx > 0.0 else ((x_lo - x) / vx if vx < 0.0 else math.inf)
-                ty = (y_hi - y) / vy if vy > 0.0 else ((y_lo - y) / vy if vy < 0.0 else math.inf)
-                tc = min(tx, ty)  # [s] to the next wall contact at the nominal speed
+                tc, xt, yt = wall_contact(x, y, vx, vy, x_lo, x_hi, y_lo, y_hi)
                 if tc < math.inf:
-                    xt, yt = x + vx * tc, y + vy * tc
-                    if vx > 0.0 and xt >= x_hi - AT_EVENT:
-                        xt = x_hi
-                    elif vx < 0.0 and xt <= x_lo + AT_EVENT:
-                        xt = x_lo
-                    else:
-                        xt = min(max(xt, x_lo), x_hi)
-                    if vy > 0.0 and yt >= y_hi - AT_EVENT:
-                        yt = y_hi
-                    elif vy < 0.0 and yt <= y_lo + AT_EVENT:
-                        yt = y_lo
-                    else:
-                        yt = min(max(yt, y_lo), y_hi)
                     _hold(e, j, p, t, dt, speed[e, j] * tc, complex(xt, yt), v, vz, due, pending, target, speed)
                 else:
                     _hold(e, j, p, t, dt, math.inf, p, v, vz, due, pending, target, speed)
