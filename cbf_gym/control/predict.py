@@ -45,8 +45,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from cbf_gym.world.motion_compiled import wall_contact
-from cbf_gym.world.motion_kernels import AT_EVENT
+from cbf_gym.world.motion_compiled import AT_EVENT, wall_contact
 from cbf_gym.world.obstacles import Bouncing, ConstantVelocity, Obstacle, Static, Waypoints
 
 __all__ = [

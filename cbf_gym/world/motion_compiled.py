@@ -17,11 +17,12 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from cbf_gym.world.motion_kernels import AT_EVENT, EVENT_GUARD
-
-__all__ = ["BOUNCING", "LOOP", "PASSIVE", "PINGPONG", "STOP", "advance_kernel", "wall_contact"]
+__all__ = ["AT_EVENT", "BOUNCING", "EVENT_GUARD", "LOOP", "PASSIVE", "PINGPONG", "STOP", "advance_kernel",
+           "wall_contact"]
 
 PASSIVE, BOUNCING, LOOP, PINGPONG, STOP = 0, 1, 2, 3, 4  # motion kinds (PASSIVE: no events, padding too)
+EVENT_GUARD = 1e-9  # [s] an obstacle is updated this much before its due time (absorbs the clock's rounding)
+AT_EVENT = 1e-9  # [m] an obstacle this close to its next event point takes it at the coming step's end
 
 F64 = NDArray[np.float64]
 C128 = NDArray[np.complex128]

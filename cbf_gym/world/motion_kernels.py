@@ -34,6 +34,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from cbf_gym.world.motion_compiled import AT_EVENT, EVENT_GUARD, wall_contact
+
 if TYPE_CHECKING:
     from cbf_gym.world.protocols import SteppedModel
 
@@ -52,8 +54,6 @@ __all__ = [
 Index = slice | NDArray[np.intp]
 Complex = NDArray[np.complex128]
 
-EVENT_GUARD = 1e-9  # [s] a batch is called this much before its due time (absorbs the clock's rounding)
-AT_EVENT = 1e-9  # [m] an obstacle this close to its next event point takes it at the coming step's end
 
 
 def _where(index: Index) -> list[int]:
@@ -256,19 +256,11 @@ class BouncingBatch(EventBatch):
         if (vy > 0.0 and y >= y_hi - AT_EVENT) or (vy < 0.0 and y <= y_lo + AT_EVENT):
             vy = -vy
         self.v[j] = v = complex(vx, vy)
-        tx = (x_hi - x) / vx if vx > 0.0 else ((x_lo - x) / vx if vx < 0.0 else math.inf)
-        ty = (y_hi - y) / vy if vy > 0.0 else ((y_lo - y) / vy if vy < 0.0 else math.inf)
-        t = min(tx, ty)  # [s] to the next wall contact at the nominal speed
+        t, xt, yt = wall_contact(x, y, vx, vy, x_lo, x_hi, y_lo, y_hi)  # [s] to the next wall contact, where
         speed = self.speed[j]
         if t == math.inf:
             self._hold(j, p, vz, clock, dt, math.inf, speed, p, v)
             return
-        # The contact point: the touching component(s) exactly on the wall, the other inside the box.
-        xt, yt = x + vx * t, y + vy * t
-        xt = x_hi if vx > 0.0 and xt >= x_hi - AT_EVENT else (x_lo if vx < 0.0 and xt <= x_lo + AT_EVENT
-                                                               else min(max(xt, x_lo), x_hi))
-        yt = y_hi if vy > 0.0 and yt >= y_hi - AT_EVENT else (y_lo if vy < 0.0 and yt <= y_lo + AT_EVENT
-                                                               else min(max(yt, y_lo), y_hi))
         self._hold(j, p, vz, clock, dt, speed * t, speed, complex(xt, yt), v)
 
     def _apply_event(self, j: int) -> None:
