@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -26,8 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cbf_gym.control.controllers import CLFCBFQP
-from cbf_gym.control.engine import FALLBACK_NAMES, FilterEngine, one_world
-from cbf_gym.control.horizon_layer import PLAN_KINDS, HorizonLayer
+from cbf_gym.control.engine import one_world
+from cbf_gym.control.horizon_layer import PLAN_KINDS
 from cbf_gym.control.plan_geometry import body_centres
 from cbf_gym.control.predict import Predictor
 from cbf_gym.params import Params, clipped_action
@@ -40,79 +39,18 @@ from cbf_gym.wrappers.feedback import (
     initial_features,
     nonnegative,
 )
-
-__all__ = ["InfeasibleQPError", "SafetyFilter", "SolveTimeStats", "sampled_data_drift"]
-
-ON_INFEASIBLE = ("fallback", "brake", "raise")
-_FALLBACK_NAMES = tuple(str(name) for name in FALLBACK_NAMES)
-EPISODE_KEYS = (
-    "filter_episode_interventions",
-    "filter_episode_intervention_rate",
-    "filter_episode_infeasible",
-    "filter_episode_mean_correction",
-    "filter_episode_unverified",
+from cbf_gym.wrappers.filter_core import (
+    _FALLBACK_NAMES,
+    EPISODE_KEYS,
+    InfeasibleQPError,
+    SolveTimeStats,
+    build_engine,
+    check_filter_args,
+    filter_params,
+    sampled_data_drift,
 )
 
-
-def sampled_data_drift(params: Params) -> float:
-    """Largest second-order drift of the robot centre over one held-control step [m].
-
-    The QP enforces the continuous-time CBF condition at the start of each step; holding u for Δt
-    lets the centre deviate from its first-order prediction by up to ½·a·Δt², a = ω_max·√(v_max² + l²ω_max²)
-    its acceleration bound (≈ 1.5 cm with the paper's values). A radius margin of that size covers one
-    step but not a policy that keeps pushing, step after step (the barrier then settles ≈ a·Δt/(2α)
-    inside it); the filter therefore tightens each CBF condition by a rate instead (see
-    :meth:`cbf_gym.CLFCBFQP.tightening`), which keeps h ≥ 0 through every step.
-
-    Args:
-        params: Robot bounds and time step.
-
-    Returns:
-        The drift bound [m].
-    """
-    r, dt = params.robot, params.sim.dt
-    return 0.5 * r.omega_max * math.hypot(r.v_max, r.lookahead * r.omega_max) * dt**2
-
-
-class InfeasibleQPError(RuntimeError):
-    """Raised with ``on_infeasible="raise"`` when the filter's QP has no solution."""
-
-
-class SolveTimeStats:
-    """Solve-time statistics of one filter (kept out of ``info`` so rollouts stay deterministic).
-
-    Args:
-        window: How many recent solve times the percentiles use.
-    """
-
-    def __init__(self, window: int = 100_000) -> None:
-        self._times: deque[float] = deque(maxlen=window)
-        self.count = 0
-
-    def add(self, seconds: float) -> None:
-        """Record one solve time [s]."""
-        self._times.append(seconds)
-        self.count += 1
-
-    def reset(self) -> None:
-        """Forget everything."""
-        self._times.clear()
-        self.count = 0
-
-    @property
-    def median_us(self) -> float:
-        """Median solve time [µs] (NaN before the first solve)."""
-        return float(np.median(self._times)) * 1e6 if self._times else float("nan")
-
-    @property
-    def p99_us(self) -> float:
-        """99th-percentile solve time [µs] (NaN before the first solve)."""
-        return float(np.percentile(self._times, 99)) * 1e6 if self._times else float("nan")
-
-    def as_dict(self) -> dict[str, float]:
-        """``{"count", "median_us", "p99_us"}``."""
-        return {"count": float(self.count), "median_us": self.median_us, "p99_us": self.p99_us}
-
+__all__ = ["EPISODE_KEYS", "InfeasibleQPError", "SafetyFilter", "SolveTimeStats", "sampled_data_drift"]  # re-exported
 
 class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
                    gym.Wrapper[Any, NDArray[np.float32], Any, NDArray[np.float32]], gym.utils.RecordConstructorArgs):
@@ -220,33 +158,14 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
             raise TypeError(f"SafetyFilter needs a Box action space of shape (2,), got {space}")
         if not callable(getattr(env.unwrapped, "safety_state", None)):
             raise TypeError(f"{type(env.unwrapped).__name__} has no safety_state(); SafetyFilter needs one")
-        if barrier not in ("rear_axle", "traditional"):
-            raise ValueError(f"barrier must be 'rear_axle' or 'traditional', got {barrier!r}")
-        if on_infeasible not in ON_INFEASIBLE:
-            raise ValueError(f"on_infeasible must be one of {ON_INFEASIBLE}, got {on_infeasible!r}")
-        if not np.isfinite(intervention_penalty) or intervention_penalty < 0:
-            raise ValueError(f"intervention_penalty must be finite and >= 0, got {intervention_penalty!r}")
-        base = params if params is not None else getattr(env.unwrapped, "params", None) or Params()
-        if not isinstance(base, Params):
-            raise TypeError(f"params must be a cbf_gym.Params, got {type(base).__name__}")
-        controller = base.controller
-        if alpha is not None:
-            controller = controller.replace(alpha=alpha)
-        if intervention_threshold is not None:
-            controller = controller.replace(intervention_threshold=intervention_threshold)
-        solver = base.solver if backend is None else base.solver.replace(backend=backend)
-        hp = base.horizon
-        if horizon is not None:
-            if isinstance(horizon, bool) or not isinstance(horizon, (int, float, np.integer, np.floating)):
-                raise TypeError(f"horizon must be a number of seconds, got {type(horizon).__name__}")
-            hp = hp.replace(horizon=float(horizon))
-        self.params = Params(robot=base.robot, controller=controller, sim=base.sim, solver=solver, horizon=hp)
+        check_filter_args(barrier, on_infeasible, intervention_penalty, margin)
+        self.params = filter_params(params if params is not None else getattr(env.unwrapped, "params", None),
+                                    alpha=alpha, intervention_threshold=intervention_threshold, horizon=horizon,
+                                    backend=backend)
+        solver = self.params.solver
         self.horizon = self.params.horizon.horizon
-        self.layer = HorizonLayer(self.params, 1, predictor) if self.params.horizon.steps(base.sim.dt) else None
         self.margin = float(margin)
         self.sampled_data = bool(sampled_data)
-        if not np.isfinite(self.margin) or self.margin < 0:
-            raise ValueError(f"margin must be finite and >= 0, got {margin!r}")
         self.on_infeasible = on_infeasible
         self.intervention_penalty = float(intervention_penalty)
         self.correction_penalty = nonnegative(correction_penalty, "correction_penalty")
@@ -263,9 +182,9 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         # CLFCBFQP (daqp/OSQP) and hands its answer to the engine, which adds the fallback and the layer.
         self.qp_path = backend is not None or self.use_clf
         self.controller = self._build_controller(solver.max_barriers) if self.qp_path else None
-        self.engine = FilterEngine(self.params, 1, barrier=barrier, margin=self.margin, sampled_data=self.sampled_data,
-                                   on_infeasible="none" if on_infeasible == "raise" else on_infeasible,
-                                   layer=self.layer)
+        self.layer, self.engine = build_engine(self.params, 1, barrier=barrier, margin=self.margin,
+                                               sampled_data=self.sampled_data, on_infeasible=on_infeasible,
+                                               predictor=predictor)
         self._u_max = np.array([self.params.robot.v_max, self.params.robot.omega_max])
         self._lean = (not self.qp_path and (self.layer is None or self.layer.predictors is None)
                       and callable(getattr(env.unwrapped, "engine_view", None)))

@@ -21,14 +21,20 @@ from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
 from cbf_gym.control.controllers import CLFCBFQP
-from cbf_gym.control.engine import FALLBACK_NAMES, FilterEngine
-from cbf_gym.control.horizon_layer import PLAN_KINDS, HorizonLayer
+from cbf_gym.control.engine import FALLBACK_NAMES
+from cbf_gym.control.horizon_layer import PLAN_KINDS
 from cbf_gym.control.predict import Predictor
 from cbf_gym.core.certificates import Walls
 from cbf_gym.params import Params
 from cbf_gym.safety_state import SafetyBatch, SafetyState
 from cbf_gym.wrappers.feedback import InterventionPenaltySetter
-from cbf_gym.wrappers.safety_filter import ON_INFEASIBLE, InfeasibleQPError, SolveTimeStats
+from cbf_gym.wrappers.filter_core import (
+    InfeasibleQPError,
+    SolveTimeStats,
+    build_engine,
+    check_filter_args,
+    filter_params,
+)
 
 __all__ = ["VectorSafetyFilter"]
 
@@ -137,37 +143,19 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         else:
             raise TypeError(f"{type(base_env).__name__} has no safety_batch() and is not a SyncVectorEnv of envs "
                             "with safety_state(); VectorSafetyFilter needs one of them")
-        if on_infeasible not in ON_INFEASIBLE:
-            raise ValueError(f"on_infeasible must be one of {ON_INFEASIBLE}, got {on_infeasible!r}")
-        if not np.isfinite(intervention_penalty) or intervention_penalty < 0:
-            raise ValueError(f"intervention_penalty must be finite and >= 0, got {intervention_penalty!r}")
-        base = params if params is not None else env_params or Params()
-        if not isinstance(base, Params):
-            raise TypeError(f"params must be a cbf_gym.Params, got {type(base).__name__}")
-        controller = base.controller
-        if alpha is not None:
-            controller = controller.replace(alpha=alpha)
-        if intervention_threshold is not None:
-            controller = controller.replace(intervention_threshold=intervention_threshold)
-        hp = base.horizon
-        if horizon is not None:
-            if isinstance(horizon, bool) or not isinstance(horizon, (int, float, np.integer, np.floating)):
-                raise TypeError(f"horizon must be a number of seconds, got {type(horizon).__name__}")
-            hp = hp.replace(horizon=float(horizon))
-        self.params = Params(robot=base.robot, controller=controller, sim=base.sim, solver=base.solver, horizon=hp)
+        check_filter_args(barrier, on_infeasible, intervention_penalty, margin)
+        self.params = filter_params(params if params is not None else env_params, alpha=alpha,
+                                    intervention_threshold=intervention_threshold, horizon=horizon)
         self.horizon = self.params.horizon.horizon
         self.on_infeasible = on_infeasible
         self.intervention_penalty = float(intervention_penalty)
         n = self.num_envs
-        self.layer: HorizonLayer | None = None
-        if self.params.horizon.steps(base.sim.dt):
-            self.layer = HorizonLayer(self.params, n, predictor)
-        engine_fallback = "none" if on_infeasible == "raise" else on_infeasible
-        # the CLF row runs on the batched numpy QP, whose answers the engine takes for the same rows
+        self.layer, self.engine = build_engine(self.params, n, barrier=barrier, margin=margin,
+                                               sampled_data=sampled_data, on_infeasible=on_infeasible,
+                                               predictor=predictor)
+        # the CLF row runs on CLFCBFQP per world (daqp), whose answers the engine takes for the same rows
         self.clf = [CLFCBFQP(self.params, barrier=barrier, clf=True, margin=margin, shortcut=True,
                              sampled_data=sampled_data) for _ in range(n)] if clf else None
-        self.engine = FilterEngine(self.params, n, barrier=barrier, margin=margin, sampled_data=sampled_data,
-                                   on_infeasible=engine_fallback, layer=self.layer)
         self._u_max = np.array([self.params.robot.v_max, self.params.robot.omega_max])
         mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self._mode = mode if isinstance(mode, AutoresetMode) else AutoresetMode(mode)
