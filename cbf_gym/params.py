@@ -260,6 +260,12 @@ class HorizonParams(_Frozen):
         guard_unpredicted: Keep every executed input inside the one-step barrier rows of the obstacles the
             prediction cannot reproduce (a NaN speed hint, or no hints at all) whenever the QP is feasible,
             so the layer is held to the paper's filter's safe set for them.
+        hold_times: How long a searched input may be held before its backup, in the *held search* that runs when
+            the one-step-then-backup search finds nothing and the last verified plan has under ``hold_refresh``
+            left [s] (empty: no held search).
+        hold_refresh: Remaining length of the last verified plan below which the held search runs [s].
+        hold_tails: (speeds, turn rates) of the grid of the held search's second segments, each input held to
+            the horizon's end (over the input box).
     """
 
     horizon: float = 3.0  # [s]
@@ -272,9 +278,12 @@ class HorizonParams(_Frozen):
     search_backups: int = 6
     match_tolerance: float = 1e-6  # [m], [m/s]
     guard_unpredicted: bool = True
+    hold_times: tuple[float, ...] = (0.3, 0.6, 1.0, 1.5)  # [s]
+    hold_refresh: float = 1.0  # [s]
+    hold_tails: tuple[int, int] = (9, 7)
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "clearance_margin"):
+        for name in ("horizon", "clearance_margin", "hold_refresh"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise TypeError(f"HorizonParams.{name} must be a real number, got {type(value).__name__}")
@@ -285,15 +294,22 @@ class HorizonParams(_Frozen):
         if not isinstance(self.guard_unpredicted, (bool, np.bool_)):
             raise TypeError(f"HorizonParams.guard_unpredicted must be a bool, got {self.guard_unpredicted!r}")
         object.__setattr__(self, "guard_unpredicted", bool(self.guard_unpredicted))
-        for name, upper in (("backup_speeds", 1.0), ("switch_times", math.inf)):
+        for name, upper in (("backup_speeds", 1.0), ("switch_times", math.inf), ("hold_times", math.inf)):
             raw = getattr(self, name)
             try:
                 values = tuple(float(v) for v in raw)
             except (TypeError, ValueError) as exc:
                 raise TypeError(f"HorizonParams.{name} must be a sequence of numbers, got {raw!r}") from exc
-            if not values or any(not math.isfinite(v) or v <= 0.0 or v > upper for v in values):
-                raise ValueError(f"HorizonParams.{name} must be non-empty, each in (0, {upper:g}], got {raw!r}")
+            bad = any(not math.isfinite(v) or v <= 0.0 or v > upper for v in values)
+            if bad or (not values and name != "hold_times"):
+                raise ValueError(f"HorizonParams.{name} must be {'' if name == 'hold_times' else 'non-empty, '}each in "
+                                 f"(0, {upper:g}], got {raw!r}")
             object.__setattr__(self, name, values)
+        tails = self.hold_tails
+        if (not isinstance(tails, (tuple, list)) or len(tails) != 2
+                or any(isinstance(t, bool) or not isinstance(t, (int, np.integer)) or t < 1 for t in tails)):
+            raise ValueError(f"HorizonParams.hold_tails must be two integers >= 1, got {tails!r}")
+        object.__setattr__(self, "hold_tails", (int(tails[0]), int(tails[1])))
         for name in ("search_speeds", "search_turns", "search_chunk", "search_backups"):
             value, low = getattr(self, name), 1 if name in ("search_chunk", "search_backups") else 2
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
@@ -303,6 +319,11 @@ class HorizonParams(_Frozen):
     def steps(self, dt: float) -> int:
         """The horizon in control steps, round(T / dt) (0: the layer is off)."""
         return round(self.horizon / dt)
+
+    def hold_steps(self, dt: float) -> tuple[int, ...]:
+        """The held search's hold lengths in steps: each ``hold_times`` rounded, within [2, S − 1], no repeats."""
+        s = self.steps(dt)
+        return tuple(sorted({min(s - 1, max(2, round(t / dt))) for t in self.hold_times})) if s > 2 else ()
 
 
 @dataclass(frozen=True, eq=False)

@@ -127,7 +127,8 @@ def onestep_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omas
 def layer_kernel(lc: LayerConsts, robot: F64, positions: F64, velocities: F64, radii: F64, omask: B, normals: F64,
                  offsets: F64, wmask: B, speeds: F64, boxes: F64, rebound: NDArray[np.int8], proposed: F64, live: B,
                  predict: bool, guard_unpredicted: bool, backups: F64, bq: NDArray[np.complex128], bdev: F64,
-                 grid: F64, Q: F64, plan_k: NDArray[np.int64], plan_pos: NDArray[np.int64], sticky: NDArray[np.int64],
+                 grid: F64, holds: NDArray[np.int64], tails: F64, tq: NDArray[np.complex128], tdev: F64, Q: F64,
+                 plan_k: NDArray[np.int64], plan_pos: NDArray[np.int64], plan_seq: F64, sticky: NDArray[np.int64],
                  cache_v: NDArray[np.complex128], cache_vn: NDArray[np.complex128], cache_speed: F64, cache_ok: B,
                  u: F64, ok: B, a_hat: F64, b_hat: F64, guard: B, answer: F64, track: NDArray[np.complex128],
                  kind: NDArray[np.int8], clear: F64) -> None:
@@ -140,8 +141,9 @@ def layer_kernel(lc: LayerConsts, robot: F64, positions: F64, velocities: F64, r
         for j in range(m + offsets.shape[1]):
             guard[e, j] = guard_unpredicted and j < m and omask[e, j] and math.isnan(speeds[e, j])
     decide_kernel(lc, robot, proposed, answer, ok, live, positions, velocities, radii, omask, speeds, boxes, rebound,
-                  normals, offsets, wmask, predict, track, a_hat, b_hat, guard, backups, bq, bdev, grid, Q, plan_k,
-                  plan_pos, sticky, cache_v, cache_vn, cache_speed, cache_ok, u, kind, clear)
+                  normals, offsets, wmask, predict, track, a_hat, b_hat, guard, backups, bq, bdev, grid, holds, tails,
+                  tq, tdev, Q, plan_k, plan_pos, plan_seq, sticky, cache_v, cache_vn, cache_speed, cache_ok, u, kind,
+                  clear)
 
 
 @dataclass
@@ -234,7 +236,9 @@ class FilterEngine:
         if layer is not None:
             layer.cache_ok[:] = False  # new buffers: nothing cached
             self._layer_args = (layer.predictors is None, layer.guard_unpredicted, layer.backups, layer._bq,
-                                layer._bdev, layer._grid, layer._q, layer.plan_k, layer.plan_pos, layer.sticky,
+                                layer._bdev, layer._grid, layer.holds, layer.tails, layer._tq,
+                                layer._tdev, layer._q, layer.plan_k, layer.plan_pos,
+                                layer.plan_seq, layer.sticky,
                                 *self._cache, layer.cache_ok, self._u, self._ok, self._a_hat, self._b_hat,
                                 self._guard, self._answer, self._track, self._kind, self._clear)
 

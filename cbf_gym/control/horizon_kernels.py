@@ -16,7 +16,11 @@ One implementation of each formula (the numpy versions are the tests' oracles, `
   last, else by any of the K backups; (2) else a search over a grid of first inputs led by the proposal, nearest
   the proposal in the Q-norm first, in three passes (the ``search_chunk`` nearest with the ``search_backups``
   backups that came closest for the QP's answer; the rest of the grid with those; the ``search_chunk // 2``
-  nearest with every backup); (3) else the next step of the last verified plan, if it still verifies; (4) else
+  nearest with every backup); (2b) when the last verified plan has under ``hold_refresh`` left (or there is
+  none), the *held search*: each candidate, nearest first, held for each of ``hold_times``, then each grid input
+  held to the horizon's end (escapes that need the first input kept a while, then another: the escape oracle's
+  two-segment plans, which the one-step-then-backup search cannot find);
+  (3) else the next step of the last verified plan, if it still verifies; (4) else
   the QP's answer when it was solved (the paper's one-step filter), or the tried input with the largest
   predicted clearance.
 
@@ -39,7 +43,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from cbf_gym.control.plan_geometry import plan_clearance, remaining_clearance
+from cbf_gym.control.plan_geometry import hold_clearance, plan_clearance, remaining_clearance
 from cbf_gym.control.predict import predict_world
 
 __all__ = [
@@ -73,6 +77,7 @@ class LayerConsts(NamedTuple):
         search_backups: Backups tried after each candidate of the first two passes [count].
         tolerance: Largest mismatch between predicted and observed obstacles at which the cached prediction is
             shifted rather than recomputed [m], [m/s].
+        refresh: Remaining steps of the last verified plan below which the held search runs [steps].
     """
 
     dt: float
@@ -83,6 +88,7 @@ class LayerConsts(NamedTuple):
     chunk: int
     search_backups: int
     tolerance: float
+    refresh: int
 
 
 # ---------------------------------------------------------------------------------------------- the decision
@@ -111,12 +117,24 @@ def _stable_order(keys: F64, out: NDArray[np.int64]) -> None:
 
 
 @njit(cache=True, nogil=True)
+def _adopt(seq: F64, backup: F64, v: float, w: float, hold: int) -> None:
+    """A plan's inputs after its first: ``(v, ω)`` for ``hold`` − 1 more steps, then the backup's first ones."""
+    n = seq.shape[0]
+    for i in range(n):
+        if i < hold - 1:
+            seq[i, 0], seq[i, 1] = v, w
+        else:
+            seq[i, 0], seq[i, 1] = backup[i - hold + 1, 0], backup[i - hold + 1, 1]
+
+
+@njit(cache=True, nogil=True)
 def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved: NDArray[np.bool_],
                   live: NDArray[np.bool_], positions: F64, velocities: F64, radii: F64, omask: NDArray[np.bool_],
                   speeds: F64, boxes: F64, rebound: NDArray[np.int8], normals: F64, offsets: F64,
                   wmask: NDArray[np.bool_], predict: bool, track: C128, a_hat: F64, b_hat: F64,
-                  guard: NDArray[np.bool_], backups: F64, bq: C128, bdev: F64, grid: F64, Q: F64,
-                  plan_k: NDArray[np.int64], plan_pos: NDArray[np.int64], sticky: NDArray[np.int64],
+                  guard: NDArray[np.bool_], backups: F64, bq: C128, bdev: F64, grid: F64, holds: NDArray[np.int64],
+                  tails: F64, tq: C128, tdev: F64, Q: F64, plan_k: NDArray[np.int64], plan_pos: NDArray[np.int64],
+                  plan_seq: F64, sticky: NDArray[np.int64],
                   cache_v: C128, cache_vn: C128, cache_speed: F64, cache_ok: NDArray[np.bool_], out_u: F64,
                   out_kind: NDArray[np.int8], out_clear: F64) -> None:
     """The layer's step for N worlds (see the module docstring); state and outputs are written in place.
@@ -147,9 +165,14 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
         bq: Their body-frame centres (K, S) (:func:`body_centres`).
         bdev: Their deviations (K, S − 1) [m].
         grid: Candidate first inputs of the search (G, 2).
+        holds: Hold lengths of the held search [steps] (H,), ascending (empty: none).
+        tails: The held search's second segments (T, S − 1, 2): each grid input held to the horizon's end.
+        tq: Their body-frame centres (T, S).
+        tdev: Their deviations (T, S − 1) [m].
         Q: Tracking weight (2, 2) of the search's nearness.
         plan_k: Backup index of each world's verified plan, −1 for none (N,); updated.
         plan_pos: Next step of that plan (N,); updated.
+        plan_seq: The inputs of that plan after its first (N, S − 1, 2); updated.
         sticky: The backup that verified last (N,); updated.
         cache_v: The prediction's held velocities (N, S + 1, M) [m/s] (its cache, with ``track``).
         cache_vn: Its nominal velocities (N, S + 1, M) [m/s].
@@ -195,6 +218,7 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
             out_u[e, 0], out_u[e, 1] = av, aw
             out_kind[e], out_clear[e] = KIND_QP, c1
             plan_k[e], plan_pos[e] = k0, 0
+            _adopt(plan_seq[e], backups[k0], av, aw, 1)
             continue
         kb = 0
         for k in range(nk):
@@ -206,6 +230,7 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
             out_u[e, 0], out_u[e, 1] = av, aw
             out_kind[e], out_clear[e] = KIND_QP, clear[kb]
             plan_k[e], plan_pos[e], sticky[e] = kb, 0, kb
+            _adopt(plan_seq[e], backups[kb], av, aw, 1)
             continue
         # 2. the search: the proposal, then the grid, nearest the proposal first
         for k in range(nk):
@@ -240,6 +265,7 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
                     out_u[e, 0], out_u[e, 1] = cv, cw
                     out_kind[e], out_clear[e] = KIND_SEARCHED, cmax
                     plan_k[e], plan_pos[e], sticky[e] = kmax, 0, kmax
+                    _adopt(plan_seq[e], backups[kmax], cv, cw, 1)
                     found = True
                     break
                 if not guarded and cmax > best_c:
@@ -248,13 +274,37 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
                 break
         if found:
             continue
-        # 3. the rest of the last verified plan, if it still verifies
+        # 2b. the held search, when the last verified plan is short or gone: a candidate held, then a backup
         pk, pp = plan_k[e], plan_pos[e]
-        has_plan = pk >= 0 and pp < backups.shape[1]
+        left = plan_seq.shape[1] - pp if pk >= 0 else 0
+        if holds.shape[0] and left < c.refresh:
+            for i in range(ng + 1):
+                cv, cw = cands[order[i], 0], cands[order[i], 1]
+                if guarded and not _guarded(a_hat[e], b_hat[e], guard[e], cv, cw):
+                    continue
+                for h in holds:
+                    for kk in range(tq.shape[0]):
+                        cc = hold_clearance(x, y, th, cv, cw, h, tq[kk], tdev[kk], tr, reach, om, nw, of, wm, dt,
+                                            lk, rad, margin)
+                        if cc >= margin:
+                            out_u[e, 0], out_u[e, 1] = cv, cw
+                            out_kind[e], out_clear[e] = KIND_SEARCHED, cc
+                            plan_k[e], plan_pos[e] = sticky[e], 0
+                            _adopt(plan_seq[e], tails[kk], cv, cw, h)
+                            found = True
+                            break
+                    if found:
+                        break
+                if found:
+                    break
+            if found:
+                continue
+        # 3. the rest of the last verified plan, if it still verifies
+        has_plan = pk >= 0 and pp < plan_seq.shape[1]
         c_plan = -math.inf
         if has_plan:
-            c_plan = remaining_clearance(x, y, th, backups[pk], pp, tr, reach, om, nw, of, wm, dt, lk, rad)
-            uv, uw = backups[pk, pp, 0], backups[pk, pp, 1]
+            c_plan = remaining_clearance(x, y, th, plan_seq[e], pp, tr, reach, om, nw, of, wm, dt, lk, rad)
+            uv, uw = plan_seq[e, pp, 0], plan_seq[e, pp, 1]
             if c_plan >= margin and (not guarded or _guarded(a_hat[e], b_hat[e], guard[e], uv, uw)):
                 out_u[e, 0], out_u[e, 1] = uv, uw
                 out_kind[e], out_clear[e] = KIND_BACKUP, c_plan
@@ -266,11 +316,13 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
             out_u[e, 0], out_u[e, 1] = av, aw
             out_clear[e] = clear[kb]
             plan_k[e], plan_pos[e], sticky[e] = kb, 0, kb
+            _adopt(plan_seq[e], backups[kb], av, aw, 1)
         elif has_plan and c_plan > best_c:
-            out_u[e, 0], out_u[e, 1] = backups[pk, pp, 0], backups[pk, pp, 1]
+            out_u[e, 0], out_u[e, 1] = plan_seq[e, pp, 0], plan_seq[e, pp, 1]
             out_clear[e] = c_plan
             plan_pos[e] = pp + 1
         else:
             out_u[e, 0], out_u[e, 1] = best_v, best_w
             out_clear[e] = best_c
             plan_k[e], plan_pos[e], sticky[e] = best_k, 0, best_k
+            _adopt(plan_seq[e], backups[best_k], best_v, best_w, 1)

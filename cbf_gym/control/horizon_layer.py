@@ -82,15 +82,21 @@ class HorizonLayer:
         self.consts = LayerConsts(dt=float(dt), lookahead=float(r.lookahead), radius=float(r.radius),
                                   margin=float(hp.clearance_margin), steps=int(self.steps),
                                   chunk=int(hp.search_chunk), search_backups=int(hp.search_backups),
-                                  tolerance=float(hp.match_tolerance))
+                                  tolerance=float(hp.match_tolerance), refresh=round(hp.hold_refresh / dt))
+        self.holds = np.array(hp.hold_steps(dt), dtype=np.int64)  # the held search's hold lengths [steps]
         self.guard_unpredicted = bool(hp.guard_unpredicted)
         self.backups, self.backup_names = backup_library(hp, r.v_max, r.omega_max, dt, self.steps - 1)
 
         self._bq, self._bdev = body_centres(self.backups, dt, r.lookahead)
         self._grid = candidate_grid(hp, r.v_max, r.omega_max)
+        # the held search's second segments: each input of the hold_tails grid held to the horizon's end
+        tail_inputs = candidate_grid(hp, r.v_max, r.omega_max, hp.hold_tails)
+        self.tails = np.ascontiguousarray(np.repeat(tail_inputs[:, None, :], self.steps - 1, axis=1))
+        self._tq, self._tdev = body_centres(self.tails, dt, r.lookahead)
         self._q = np.array(params.controller.Q, dtype=np.float64)  # writable: one kernel type for every engine
         self.plan_k = np.full(self.n, -1, dtype=np.int64)
         self.plan_pos = np.zeros(self.n, dtype=np.int64)
+        self.plan_seq = np.zeros((self.n, self.steps - 1, 2))  # each plan's inputs after its first
         self.sticky = np.zeros(self.n, dtype=np.int64)
         self.cache_ok = np.zeros(self.n, dtype=np.bool_)  # each world's cached prediction is the last step's
 
@@ -110,7 +116,7 @@ class HorizonLayer:
     def plan(self, i: int = 0) -> NDArray[np.float64]:
         """The remaining inputs of world ``i``'s verified plan (R, 2) [m/s, rad/s] (empty: none)."""
         k = int(self.plan_k[i])
-        return np.zeros((0, 2)) if k < 0 else self.backups[k, int(self.plan_pos[i]):].copy()
+        return np.zeros((0, 2)) if k < 0 else self.plan_seq[i, int(self.plan_pos[i]):].copy()
 
     def user_tracks(self, batch: Any, live: NDArray[np.bool_], states: Any, out: NDArray[np.complex128]) -> None:
         """Fill ``out`` (N, S + 1, M) with the user predictors' tracks of the live worlds (the Python path).

@@ -35,6 +35,7 @@ __all__ = [
     "backup_library",
     "body_centres",
     "candidate_grid",
+    "hold_clearance",
     "plan_clearance",
     "remaining_clearance",
     "sequence_clearance",
@@ -171,6 +172,66 @@ def plan_clearance(x: float, y: float, th: float, v: float, w: float, q: C128, d
 
 
 @njit(cache=True, nogil=True)
+def hold_clearance(x: float, y: float, th: float, v: float, w: float, hold: int, q: C128, dev: F64, track: C128,
+                   reach: F64, omask: B, normals: F64, offsets: F64, wmask: B, dt: float, lookahead: float,
+                   radius: float, cutoff: float) -> float:
+    """Clearance of a held plan: ``(v, ω)`` held ``hold`` steps, then a backup's first S − ``hold`` steps [m].
+
+    The same bound as :func:`plan_clearance` (which is ``hold`` = 1); S is the number of steps of ``track``.
+
+    Args:
+        x: Rear axle x [m].
+        y: Rear axle y [m].
+        th: Heading [rad].
+        v: The held input's speed [m/s].
+        w: The held input's turn rate [rad/s].
+        hold: Steps the first input is held, 1 ≤ hold ≤ S − 1.
+        q: The backup's body-frame centres, complex (S,) [m] (:func:`body_centres` of S − 1 inputs).
+        dev: Its deviations (S − 1,) [m].
+        track: Obstacle centres at the S + 1 step ends, complex (S + 1, M) [m].
+        reach: Obstacle radius + robot radius (M,) [m].
+        omask: Real obstacle columns (M,).
+        normals: Wall normals (W, 2) of ``n·c ≤ d`` on the robot centre.
+        offsets: d (W,) [m].
+        wmask: Real wall rows (W,).
+        dt: Step [s].
+        lookahead: l [m].
+        radius: Robot radius [m].
+        cutoff: Stop as soon as the running minimum is below this [m] (``-inf``: the exact bound).
+
+    Returns:
+        The lower bound on the plan's smallest clearance [m] (below ``cutoff`` as soon as one step is).
+    """
+    s = track.shape[0] - 1
+    base = complex(x, y)
+    ph = th
+    prev = base + lookahead * cmath.exp(1j * th)
+    wall_prev = _wall_min(prev, normals, offsets, wmask, radius)
+    d_hold = math.hypot(v, lookahead * w) * dt * abs(w * dt) / 8.0
+    best = math.inf
+    rot, origin = 1.0 + 0j, base  # the pose where the backup starts (set at the last held step)
+    for k in range(s):
+        if k < hold:
+            base += _arc(v, w, ph, dt)
+            ph += w * dt
+            cur = base + lookahead * cmath.exp(1j * ph)
+            dk = d_hold
+            if k == hold - 1:
+                rot = cmath.exp(1j * ph)
+                origin = base
+        else:
+            cur = origin + rot * q[k - hold + 1]
+            dk = dev[k - hold]
+        wall_cur = _wall_min(cur, normals, offsets, wmask, radius)
+        c = min(_step_clearance(prev, cur, track[k], track[k + 1], reach, omask, best + dk), wall_prev, wall_cur)
+        best = min(best, c - dk)
+        if best < cutoff:
+            return best
+        prev, wall_prev = cur, wall_cur
+    return best
+
+
+@njit(cache=True, nogil=True)
 def remaining_clearance(x: float, y: float, th: float, plan: F64, start: int, track: C128, reach: F64,
                         omask: B, normals: F64, offsets: F64, wmask: B, dt: float,
                         lookahead: float, radius: float) -> float:
@@ -275,9 +336,14 @@ def backup_library(params: HorizonParams, v_max: float, omega_max: float, dt: fl
     return np.stack(seqs), names
 
 
-def candidate_grid(params: HorizonParams, v_max: float, omega_max: float) -> NDArray[np.float64]:
-    """The search's candidate first inputs: a (search_speeds × search_turns) grid over the input box (C, 2)."""
-    v = np.linspace(-v_max, v_max, params.search_speeds)
-    w = np.linspace(-omega_max, omega_max, params.search_turns)
+def candidate_grid(params: HorizonParams, v_max: float, omega_max: float,
+                   shape: tuple[int, int] | None = None) -> NDArray[np.float64]:
+    """The search's candidate first inputs: a (search_speeds × search_turns) grid over the input box (C, 2).
+
+    With ``shape`` = (speeds, turn rates), that grid instead (one point: the box's centre).
+    """
+    ns, nt = (params.search_speeds, params.search_turns) if shape is None else shape
+    v = np.linspace(-v_max, v_max, ns) if ns > 1 else np.zeros(1)
+    w = np.linspace(-omega_max, omega_max, nt) if nt > 1 else np.zeros(1)
     vv, ww = np.meshgrid(v, w, indexing="ij")
     return np.stack((vv.ravel(), ww.ravel()), axis=-1)

@@ -16,7 +16,13 @@ from agents.adversarial import make_policy
 from cbf_gym.control.engine import FilterEngine, one_world
 from cbf_gym.control.horizon_kernels import PLAN_KINDS
 from cbf_gym.control.horizon_layer import HorizonLayer
-from cbf_gym.control.plan_geometry import backup_library, body_centres, plan_clearance, sequence_clearance
+from cbf_gym.control.plan_geometry import (
+    backup_library,
+    body_centres,
+    hold_clearance,
+    plan_clearance,
+    sequence_clearance,
+)
 from cbf_gym.control.predict import ReflectingPredictor
 from cbf_gym.params import HorizonParams, Params
 
@@ -60,6 +66,36 @@ def test_body_centres_and_plan_clearance_equal_the_oracle(seed):
     out = np.empty(len(backups))
     sequence_clearance(pose, bq, bdev, short, radii + R, np.ones(m, bool), normals, offsets, np.ones(w, bool), R, out)
     np.testing.assert_allclose(out, want, rtol=0, atol=TOL)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_held_plan_clearance_equals_the_oracle_on_its_explicit_sequence(seed):
+    """hold_clearance (an input held h steps, then a backup's first S − h) = the oracle's bound of that sequence."""
+    rng = np.random.default_rng(seed)
+    backups, _ = backup_library(HorizonParams(), 2.0, 1.5, DT, 19)  # S = 20
+    bq, bdev = body_centres(backups, DT, L)
+    m, w = rng.integers(0, 5), rng.integers(0, 5)
+    pose = rng.uniform([-1, -1, -np.pi], [1, 1, np.pi])
+    track = (rng.uniform(-3, 3, (21, m)) + 1j * rng.uniform(-3, 3, (21, m))).cumsum(axis=0) * 0.1
+    radii = rng.uniform(0.2, 0.5, m)
+    normals = rng.normal(size=(w, 2))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    offsets = rng.uniform(2, 5, w)
+    u = rng.uniform([-2, -1.5], [2, 1.5])
+    args = (track, radii + R, np.ones(m, bool), normals, offsets, np.ones(w, bool), DT, L, R)
+    for k in rng.choice(len(backups), 5, replace=False):
+        one = hold_clearance(pose[0], pose[1], pose[2], u[0], u[1], 1, bq[k], bdev[k], *args, -math.inf)
+        assert one == pytest.approx(plan_clearance(pose[0], pose[1], pose[2], u[0], u[1], bq[k], bdev[k], *args,
+                                                   -math.inf), abs=TOL) or math.isinf(one)
+        for h in (2, 7, 19):
+            seq = np.concatenate((np.repeat(u[None], h, axis=0), backups[k][: 20 - h]))[None]
+            q, dev = ref.body_centres(seq, DT, L)
+            centres = pose[0] + 1j * pose[1] + np.exp(1j * pose[2]) * q
+            want = ref.track_clearance(centres[None], dev[None], track[None], radii[None], np.ones((1, m), bool),
+                                       normals[None], offsets[None], np.ones((1, w), bool), R)[0, 0]
+            got = hold_clearance(pose[0], pose[1], pose[2], u[0], u[1], h, bq[k], bdev[k], *args, -math.inf)
+            assert got == pytest.approx(want, abs=TOL) or (math.isinf(got) and got == want)
 
 
 @pytest.mark.parametrize("kwargs", [{"level": 0}, {"level": 1}, {"level": 2}, {"level": 2, "motion": "waypoints"}])

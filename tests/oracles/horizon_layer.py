@@ -9,7 +9,8 @@ the first step of a verified plan. Each step (:meth:`HorizonLayer.decide`):
 2. ``"searched"``: else the verified candidate nearest the proposal (in the Q-norm) of a grid of first
    inputs led by the proposal itself, in three vectorised passes: the ``search_chunk`` nearest, each followed
    by the ``search_backups`` backups that came closest for the QP's answer; the rest of the grid with those;
-   the ``search_chunk // 2`` nearest with all K backups;
+   the ``search_chunk // 2`` nearest with all K backups; then, when the last verified plan has under
+   ``hold_refresh`` left, the held search (each candidate held for each of ``hold_times``, then a grid input);
 3. ``"backup"``: else the next step of the last verified plan, if it still verifies against the current
    prediction;
 4. ``"none"``: else (no verified plan) the QP's answer when the QP was solved — the paper's one-step filter,
@@ -87,6 +88,9 @@ class HorizonLayer:
         self._chunk = hp.search_chunk
         self._search_backups = hp.search_backups
         self._q = np.asarray(params.controller.Q)
+        self._holds = hp.hold_steps(dt)
+        self._refresh = round(hp.hold_refresh / dt)
+        self._tails = candidate_grid(hp, r.v_max, r.omega_max, hp.hold_tails)
         self.reset()
 
     def reset(self) -> None:
@@ -181,6 +185,18 @@ class HorizonLayer:
             i = int(per.argmax())
             if per[i] > best_c:
                 best_u, best_c, best_k = chunk[i], float(per[i]), int(backups[cc[i].argmax()])
+        # 2b. The held search, when the last verified plan is short or gone: each candidate (nearest first) held
+        # for each hold length, then each grid input held to the end; the first that verifies.
+        left = 0 if self.plan is None else self.plan.shape[0]
+        if self._holds and left < self._refresh:
+            for c in cands:
+                for h in self._holds:
+                    for g in self._tails:  # the second segment: a tail-grid input held to the horizon's end
+                        seq = np.concatenate((np.repeat(c[None], h, axis=0), np.repeat(g[None], self.steps - h, 0)))
+                        clr = self._remaining_clearance(pose, seq, world, track)
+                        if clr >= self.margin:
+                            self.plan = seq[1:]
+                            return c.copy(), "searched", clr
         # 3. The last verified plan, if it still verifies.
         c_plan = -np.inf
         if self.plan is not None and self.plan.shape[0]:

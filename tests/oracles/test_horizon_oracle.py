@@ -182,7 +182,9 @@ def test_safety_state_hints_are_validated():
 @pytest.mark.parametrize("field,value", [("horizon", -1.0), ("clearance_margin", math.nan),
                                          ("backup_speeds", ()), ("backup_speeds", (1.5,)),
                                          ("switch_times", (0.0,)), ("search_speeds", 1), ("search_chunk", 0),
-                                         ("match_tolerance", 0.0)])
+                                         ("match_tolerance", 0.0), ("hold_times", (-0.3,)), ("hold_times", "1 s"),
+                                         ("hold_refresh", -1.0), ("hold_tails", (9,)), ("hold_tails", (0, 7)),
+                                         ("hold_tails", (9.5, 7))])
 def test_horizon_params_reject_bad_values(field, value):
     with pytest.raises((ValueError, TypeError), match=field):
         HorizonParams(**{field: value})
@@ -191,6 +193,9 @@ def test_horizon_params_reject_bad_values(field, value):
 def test_horizon_params_defaults_and_steps():
     hp = HorizonParams()
     assert hp.steps(0.1) == round(hp.horizon / 0.1)
+    assert hp.hold_steps(0.1) == (3, 6, 10, 15)  # 0.3 … 1.5 s
+    assert HorizonParams(hold_times=()).hold_steps(0.1) == ()  # the held search off
+    assert HorizonParams(hold_times=(0.01, 0.02, 9.0)).hold_steps(0.1) == (2, 29)  # clamped to [2, S − 1], unique
     assert Params().horizon == hp
     with pytest.raises(ValueError, match="two steps"):
         HorizonLayer(Params(horizon=HorizonParams(horizon=0.1)))

@@ -121,12 +121,17 @@ def test_horizon_argument_validation():
 def test_regression_without_a_verified_plan_the_layer_executes_the_qp_answer():
     """Found by the nominal-controller benchmark (CLFPolicy, level 2, seed 10,032): no plan verifies at the start;
     the layer used to execute the proposal (full reverse) and was hit at 0.5 s with every QP feasible. Without a
-    verified plan it now executes the solved QP's answer, exactly as the one-step filter does."""
+    verified plan it now executes the solved QP's answer, exactly as the one-step filter does. (The held search
+    finds a plan here from the first step, so it is switched off to keep the plan-less start; with it on, the
+    episode starts verified and stays collision-free too.)"""
     from agents.policies import CLFPolicy
+    from cbf_gym.params import HorizonParams, Params
 
+    no_hold = Params(horizon=HorizonParams(hold_times=()))
     runs = {}
-    for hz in (0.0, 3.0):
-        env = SafetyFilter(gym.make("cbf_gym/UnicycleNav-v0", level=2), horizon=hz)
+    for hz, params in ((0.0, None), (3.0, no_hold), ("held", None)):
+        env = SafetyFilter(gym.make("cbf_gym/UnicycleNav-v0", level=2), horizon=3.0 if hz == "held" else hz,
+                           params=params)
         pi = CLFPolicy(env)
         obs, _ = env.reset(seed=10_032)
         infos = []
@@ -136,7 +141,8 @@ def test_regression_without_a_verified_plan_the_layer_executes_the_qp_answer():
             if term or trunc:
                 break
         runs[hz] = infos
-    one, layer = runs[0.0], runs[3.0]
+    one, layer, held = runs[0.0], runs[3.0], runs["held"]
+    assert held[0]["filter_plan"] == "searched" and not any(i["collision"] for i in held)
     first = next(i for i, info in enumerate(layer) if info["filter_plan"] != "none")
     assert first > 0
     for a, b in zip(one[:first], layer[:first], strict=True):
