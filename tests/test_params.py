@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from cbf_gym.params import ControllerParams, Params, RobotParams, SimParams, SolverParams, as_vector
+from cbf_gym.core.inputs import as_vector
+from cbf_gym.params import ControllerParams, Params, RobotParams, SimParams, SolverParams
 
 
 def test_defaults_are_the_papers_table():

@@ -13,11 +13,12 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from cbf_gym.control.engine import OneWorld
+from cbf_gym.core.inputs import clipped_action
 from cbf_gym.envs.observation import N_HEAD, OBSTACLE_FEATURES, ObservationLayout
 from cbf_gym.envs.render_host import RenderHost
 from cbf_gym.envs.scene_source import SceneSource, resolve_scene
 from cbf_gym.envs.world import World
-from cbf_gym.params import Params, SimParams, clipped_action
+from cbf_gym.params import Params, SimParams
 from cbf_gym.safety_state import SafetyState
 
 __all__ = ["UnicycleNavEnv"]

@@ -16,12 +16,13 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from cbf_gym.core.certificates import Walls
+from cbf_gym.core.inputs import clipped_actions
 from cbf_gym.envs.render_host import RenderHost
 from cbf_gym.envs.step_kernels import StepKernels
 from cbf_gym.envs.unicycle_nav import _TRAIL_SECONDS, UnicycleNavEnv
 from cbf_gym.envs.vector_hints import MotionHintRows
 from cbf_gym.envs.vector_scenes import StagedScenes
-from cbf_gym.params import SimParams, clipped_actions
+from cbf_gym.params import SimParams
 from cbf_gym.safety_state import SafetyBatch, SafetyState
 from cbf_gym.world._scenario import Scenario
 from cbf_gym.world.batched_motion import BatchedMotion

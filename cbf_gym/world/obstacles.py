@@ -60,7 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cbf_gym.params import as_vector
+from cbf_gym.core.inputs import as_vector
 from cbf_gym.world.motion_kernels import (
     Batch,
     BouncingBatch,

@@ -38,7 +38,8 @@ from numpy.typing import NDArray
 
 from cbf_gym.core.certificates import Walls
 from cbf_gym.core.dynamics import robot_centre
-from cbf_gym.params import RobotParams, as_vector
+from cbf_gym.core.inputs import as_vector
+from cbf_gym.params import RobotParams
 from cbf_gym.world._scenario import Scenario
 from cbf_gym.world.obstacles import Bouncing, ConstantVelocity, MotionModel, Obstacle, Static, Waypoints
 

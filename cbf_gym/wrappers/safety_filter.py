@@ -29,7 +29,8 @@ from cbf_gym.control.engine import one_world
 from cbf_gym.control.horizon_layer import PLAN_KINDS
 from cbf_gym.control.plan_geometry import body_centres
 from cbf_gym.control.predict import Predictor
-from cbf_gym.params import Params, clipped_action
+from cbf_gym.core.inputs import clipped_action
+from cbf_gym.params import Params
 from cbf_gym.wrappers.feedback import (
     CorrectionPenaltySetter,
     InterventionPenaltySetter,
