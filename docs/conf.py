@@ -171,6 +171,9 @@ REPORT_TITLES = {
     "experiment/previous_ppo_500k/results": "Previous run: PPO through the one-step filter, 500k steps",
     "experiment_300k/results": "Earlier run: PPO through the one-step filter, 300k steps",
     "experiment/lagrangian/results": "Intervention budget (Lagrangian, 2026-12-17): full table",
+    "experiment/lagrangian/nofilter/results": "Lagrangian baseline without a filter, 300k steps: full table",
+    "experiment/lagrangian/nofilter_2m/results": "Lagrangian baseline without a filter, 2M steps: full table",
+    "experiment/lagrangian/nofilter_lr1/results": "Lagrangian baseline without a filter, lagrangian-lr 1.0: full table",
 }
 
 
