@@ -14,6 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cbf_gym.control.engine import OneWorld
 from cbf_gym.core.inputs import clipped_action
+from cbf_gym.core.step_info import StepInfo
 from cbf_gym.envs.observation import N_HEAD, OBSTACLE_FEATURES, ObservationLayout
 from cbf_gym.envs.render_host import RenderHost
 from cbf_gym.envs.scene_source import SceneSource, resolve_scene
@@ -276,14 +277,8 @@ class UnicycleNavEnv(RenderHost, gym.Env[NDArray[np.float32], NDArray[np.float32
     def _info(self, collision: bool, success: bool, min_clearance: float) -> dict[str, Any]:
         w = self._world
         assert w is not None
-        return {
-            "cost": 1.0 if collision else 0.0,
-            "collision": bool(collision),
-            "is_success": bool(success),
-            "min_clearance": float(min_clearance),
-            "distance_to_goal": float(w.distance_to_goal),
-            "time": w.time,
-        }
+        return StepInfo(cost=1.0 if collision else 0.0, collision=bool(collision), is_success=bool(success),
+                        min_clearance=float(min_clearance), distance_to_goal=float(w.distance_to_goal), time=w.time)
 
     # ------------------------------------------------------------------ read-only views
     def safety_state(self) -> SafetyState:

@@ -30,6 +30,7 @@ from cbf_gym.control.horizon_layer import PLAN_KINDS
 from cbf_gym.control.plan_geometry import body_centres
 from cbf_gym.control.predict import Predictor
 from cbf_gym.core.inputs import clipped_action
+from cbf_gym.core.step_info import StepInfo
 from cbf_gym.params import Params
 from cbf_gym.wrappers.feedback import (
     CorrectionPenaltySetter,
@@ -323,6 +324,7 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
             reward = corrected_reward(reward, finfo["filter_correction"], self.correction_penalty)
         if self.observe_filter:
             obs = np.concatenate([np.asarray(obs, dtype=np.float32), feedback_features(finfo, self._u_max)])
+        info = info if type(info) is StepInfo else StepInfo(info)  # SB3 deep-copies every info: keep that cheap
         info.update(finfo)
         if terminated or truncated:
             info.update(self.episode_statistics())
