@@ -130,7 +130,7 @@ def _step_clearance(c0: complex, c1: complex, t0: NDArray[np.complex128], t1: ND
 def plan_clearance(x: float, y: float, th: float, v: float, w: float, q: C128, dev: F64, track: C128, reach: F64,
                    omask: B, normals: F64, offsets: F64, wmask: B, dt: float,
                    lookahead: float, radius: float, cutoff: float) -> float:
-    """Clearance of one plan: ``(v, ω)`` held one step from pose (x, y, θ), then a backup [m].
+    """Clearance of one plan: ``(v, ω)`` held one step from pose (x, y, θ), then a backup [m] (:func:`hold_clearance`).
 
     Args:
         x: Rear axle x [m].
@@ -154,21 +154,8 @@ def plan_clearance(x: float, y: float, th: float, v: float, w: float, q: C128, d
     Returns:
         The lower bound on the plan's smallest clearance [m] (+inf with nothing to hit).
     """
-    rot = cmath.exp(1j * (th + w * dt))
-    p1 = complex(x, y) + _arc(v, w, th, dt)
-    prev = complex(x, y) + lookahead * cmath.exp(1j * th)
-    wall_prev = _wall_min(prev, normals, offsets, wmask, radius)
-    best = math.inf
-    for k in range(q.shape[0]):
-        cur = p1 + rot * q[k]
-        dk = math.hypot(v, lookahead * w) * dt * abs(w * dt) / 8.0 if k == 0 else dev[k - 1]
-        wall_cur = _wall_min(cur, normals, offsets, wmask, radius)
-        c = min(_step_clearance(prev, cur, track[k], track[k + 1], reach, omask, best + dk), wall_prev, wall_cur)
-        best = min(best, c - dk)
-        if best < cutoff:
-            return best
-        prev, wall_prev = cur, wall_cur
-    return best
+    return hold_clearance(x, y, th, v, w, 1, q, dev, track, reach, omask, normals, offsets, wmask, dt, lookahead,
+                          radius, cutoff)
 
 
 @njit(cache=True, nogil=True)

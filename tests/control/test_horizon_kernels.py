@@ -71,7 +71,9 @@ def test_body_centres_and_plan_clearance_equal_the_oracle(seed):
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000))
 def test_held_plan_clearance_equals_the_oracle_on_its_explicit_sequence(seed):
-    """hold_clearance (an input held h steps, then a backup's first S − h) = the oracle's bound of that sequence."""
+    """hold_clearance (an input held h steps, then a backup's first S − h) = the oracle's bound of that sequence.
+
+    (h = 1 is plan_clearance, checked against the oracle above.)"""
     rng = np.random.default_rng(seed)
     backups, _ = backup_library(HorizonParams(), 2.0, 1.5, DT, 19)  # S = 20
     bq, bdev = body_centres(backups, DT, L)
@@ -85,10 +87,7 @@ def test_held_plan_clearance_equals_the_oracle_on_its_explicit_sequence(seed):
     u = rng.uniform([-2, -1.5], [2, 1.5])
     args = (track, radii + R, np.ones(m, bool), normals, offsets, np.ones(w, bool), DT, L, R)
     for k in rng.choice(len(backups), 5, replace=False):
-        one = hold_clearance(pose[0], pose[1], pose[2], u[0], u[1], 1, bq[k], bdev[k], *args, -math.inf)
-        assert one == pytest.approx(plan_clearance(pose[0], pose[1], pose[2], u[0], u[1], bq[k], bdev[k], *args,
-                                                   -math.inf), abs=TOL) or math.isinf(one)
-        for h in (2, 7, 19):
+        for h in (1, 2, 7, 19):
             seq = np.concatenate((np.repeat(u[None], h, axis=0), backups[k][: 20 - h]))[None]
             q, dev = ref.body_centres(seq, DT, L)
             centres = pose[0] + 1j * pose[1] + np.exp(1j * pose[2]) * q
