@@ -31,6 +31,19 @@ TOL = 1e-9
 NO_GUARD = Params(horizon=HorizonParams(guard_unpredicted=False))
 
 
+def _random_world(rng):
+    """A random world for the verifier tests: M obstacles on a 20-step track, W walls, a pose and an input."""
+    m, w = rng.integers(0, 5), rng.integers(0, 5)
+    pose = rng.uniform([-1, -1, -np.pi], [1, 1, np.pi])
+    track = (rng.uniform(-3, 3, (21, m)) + 1j * rng.uniform(-3, 3, (21, m))).cumsum(axis=0) * 0.1
+    radii = rng.uniform(0.2, 0.5, m)
+    normals = rng.normal(size=(w, 2))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    offsets = rng.uniform(2, 5, w)
+    u = rng.uniform([-2, -1.5], [2, 1.5])
+    return m, w, pose, track, radii, normals, offsets, u
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000))
 def test_body_centres_and_plan_clearance_equal_the_oracle(seed):
@@ -40,14 +53,7 @@ def test_body_centres_and_plan_clearance_equal_the_oracle(seed):
     oq, odev = ref.body_centres(backups, DT, L)
     np.testing.assert_allclose(bq, oq, rtol=0, atol=TOL)
     np.testing.assert_allclose(bdev, odev, rtol=0, atol=TOL)
-    m, w = rng.integers(0, 5), rng.integers(0, 5)
-    pose = rng.uniform([-1, -1, -np.pi], [1, 1, np.pi])
-    track = (rng.uniform(-3, 3, (21, m)) + 1j * rng.uniform(-3, 3, (21, m))).cumsum(axis=0) * 0.1
-    radii = rng.uniform(0.2, 0.5, m)
-    normals = rng.normal(size=(w, 2))
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    offsets = rng.uniform(2, 5, w)
-    u = rng.uniform([-2, -1.5], [2, 1.5])
+    m, w, pose, track, radii, normals, offsets, u = _random_world(rng)
     want = ref.plan_clearance(pose[None], u[None, None], oq, odev, track[None], radii[None], np.ones((1, m), bool),
                               normals[None], offsets[None], np.ones((1, w), bool), DT, L, R)[0, 0]
     for k in range(len(backups)):
@@ -77,14 +83,7 @@ def test_held_plan_clearance_equals_the_oracle_on_its_explicit_sequence(seed):
     rng = np.random.default_rng(seed)
     backups, _ = backup_library(HorizonParams(), 2.0, 1.5, DT, 19)  # S = 20
     bq, bdev = body_centres(backups, DT, L)
-    m, w = rng.integers(0, 5), rng.integers(0, 5)
-    pose = rng.uniform([-1, -1, -np.pi], [1, 1, np.pi])
-    track = (rng.uniform(-3, 3, (21, m)) + 1j * rng.uniform(-3, 3, (21, m))).cumsum(axis=0) * 0.1
-    radii = rng.uniform(0.2, 0.5, m)
-    normals = rng.normal(size=(w, 2))
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    offsets = rng.uniform(2, 5, w)
-    u = rng.uniform([-2, -1.5], [2, 1.5])
+    m, w, pose, track, radii, normals, offsets, u = _random_world(rng)
     args = (track, radii + R, np.ones(m, bool), normals, offsets, np.ones(w, bool), DT, L, R)
     for k in rng.choice(len(backups), 5, replace=False):
         for h in (1, 2, 7, 19):
