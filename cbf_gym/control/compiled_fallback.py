@@ -23,7 +23,7 @@ from cbf_gym.params import FALLBACK_REG
 __all__ = ["compiled_maximin"]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _maximin(worlds: NDArray[np.int64], a_hat: F64, b_hat: F64, obstacle_mask: B, wall_mask: B, params: F64,
              eps_reg: float, u: F64, kind: NDArray[np.int64]) -> None:
     """:func:`cbf_gym.control.batched_fallback.batched_maximin` for the listed worlds (see there), in place.
@@ -129,7 +129,7 @@ def _maximin(worlds: NDArray[np.int64], a_hat: F64, b_hat: F64, obstacle_mask: B
             u[e, 0], u[e, 1], kind[e] = br0, br1, 2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _vertex(ra: F64, rb: F64, c0: F64, k: int, i: int, i2: int, i3: int, tol: float, tiny: float, w: F64) -> bool:
     """The point where rows i (, i2, i3) of ``ra·z ≥ rb`` are active, into ``w``; whether it is dual feasible."""
     r1 = rb[i] - (ra[i, 0] * c0[0] + ra[i, 1] * c0[1] + ra[i, 2] * c0[2])

@@ -30,7 +30,7 @@ F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _feasible(wa0: F64, wa1: F64, wb: F64, cnt: int, px: float, py: float, tol: float) -> bool:
     """Whether (px, py) satisfies the first ``cnt`` normalised rows ``a·u ≥ b`` to ``tol``."""
     for t in range(cnt):
@@ -39,7 +39,7 @@ def _feasible(wa0: F64, wa1: F64, wb: F64, cnt: int, px: float, py: float, tol: 
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _kernel(robot: F64, positions: F64, velocities: F64, radii: F64, obstacle_mask: B, wall_normals: F64,
             wall_offsets: F64, wall_mask: B, u_ref: F64, params: F64, linv: F64, u: F64, ok: B, shortcut: B,
             active: B, min_h: F64, a_hat: F64, b_hat: F64, used: B) -> None:

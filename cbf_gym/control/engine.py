@@ -8,8 +8,8 @@ runs, for every live world, three compiled stages:
    caller solved elsewhere (the CLF row, daqp, OSQP: ``given``) for the *same* rows; braking where asked;
 2. the maximin fallback of the worlds whose QP is infeasible (walls kept hard,
    :mod:`cbf_gym.control.compiled_fallback`), only when there are such worlds;
-3. with a horizon layer, :func:`layer_kernel`: verify, search or back up
-   (:func:`cbf_gym.control.horizon_kernels.decide_kernel`).
+3. with a horizon layer, :func:`cbf_gym.control.horizon_kernels.decide_kernel`: guard rows, then verify, search
+   or back up.
 
 Each stage is compiled on first use, so a cold numba cache compiles only what a filter uses. Buffers are allocated
 once per scene shape (N, M obstacles, W walls) and reused, so the N = 1 path allocates nothing N-shaped per step;
@@ -28,11 +28,11 @@ from numpy.typing import NDArray
 
 from cbf_gym.control.compiled_fallback import _maximin
 from cbf_gym.control.compiled_filter import _kernel, kernel_constants, point_bounds
-from cbf_gym.control.horizon_kernels import KIND_NONE, LayerConsts, decide_kernel
+from cbf_gym.control.horizon_kernels import KIND_NONE, decide_kernel
 from cbf_gym.control.horizon_layer import HorizonLayer
 from cbf_gym.params import FALLBACK_REG, Params
 
-__all__ = ["FALLBACK_CODES", "FALLBACK_NAMES", "EngineResult", "FilterEngine", "OneWorld", "layer_kernel", "one_world",
+__all__ = ["FALLBACK_CODES", "FALLBACK_NAMES", "EngineResult", "FilterEngine", "OneWorld", "one_world",
            "onestep_kernel"]
 
 FALLBACK_CODES = {"fallback": 0, "brake": 1, "none": 2}  # what an infeasible world executes
@@ -63,7 +63,7 @@ class OneWorld:
         self.obstacle_radii = radii[None]
         mask = _MASKS.get(m)
         if mask is None:
-            mask = _MASKS[m] = np.ones((1, m), dtype=np.bool_)
+            mask = _MASKS[m] = _frozen_ones(m)
         self.obstacle_mask = mask
         self.obstacle_speeds = None if speeds is None else speeds[None]
         self.obstacle_boxes = None if boxes is None else boxes[None]
@@ -75,11 +75,22 @@ class OneWorld:
             w = walls.offsets.shape[0]
             wmask = _MASKS.get(w)
             if wmask is None:
-                wmask = _MASKS[w] = np.ones((1, w), dtype=np.bool_)
+                wmask = _MASKS[w] = _frozen_ones(w)
             self.wall_mask = wmask
 
 
 _MASKS: dict[int, NDArray[np.bool_]] = {}  # all-true (1, k) masks, shared and never written
+
+
+def _frozen_ones(k: int) -> NDArray[np.bool_]:
+    """An all-true read-only (1, k) mask.
+
+    Read-only as a :class:`~cbf_gym.SafetyBatch`'s masks are, so that the N = 1 and the N-world faces call the kernels
+    with the same array types (one compiled version, not two).
+    """
+    mask = np.ones((1, k), dtype=np.bool_)
+    mask.setflags(write=False)
+    return mask
 
 
 def one_world(s: Any) -> OneWorld:
@@ -89,7 +100,7 @@ def one_world(s: Any) -> OneWorld:
                     getattr(s, "obstacle_rebound", None))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def onestep_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omask: B, normals: F64, offsets: F64,
                    wmask: B, proposed: F64, live: B, given: bool, given_u: F64, given_ok: B, kparams: F64, metric: F64,
                    on_infeasible: int, u: F64, ok: B, shortcut: B, active: B, min_h: F64, a_hat: F64, b_hat: F64,
@@ -121,29 +132,6 @@ def onestep_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omas
                 bad[nbad] = e
                 nbad += 1
     return nbad
-
-
-@njit(cache=True, nogil=True)
-def layer_kernel(lc: LayerConsts, robot: F64, positions: F64, velocities: F64, radii: F64, omask: B, normals: F64,
-                 offsets: F64, wmask: B, speeds: F64, boxes: F64, rebound: NDArray[np.int8], proposed: F64, live: B,
-                 predict: bool, guard_unpredicted: bool, backups: F64, bq: NDArray[np.complex128], bdev: F64,
-                 grid: F64, holds: NDArray[np.int64], tails: F64, tq: NDArray[np.complex128], tdev: F64, Q: F64,
-                 plan_k: NDArray[np.int64], plan_pos: NDArray[np.int64], plan_seq: F64, sticky: NDArray[np.int64],
-                 cache_v: NDArray[np.complex128], cache_vn: NDArray[np.complex128], cache_speed: F64, cache_ok: B,
-                 u: F64, ok: B, a_hat: F64, b_hat: F64, guard: B, answer: F64, track: NDArray[np.complex128],
-                 kind: NDArray[np.int8], clear: F64) -> None:
-    """The horizon layer of N worlds on the one-step answers in ``u``: guard rows, then the decision, in place."""
-    n, m = radii.shape
-    for e in range(n):
-        answer[e, 0], answer[e, 1] = u[e, 0], u[e, 1]
-        kind[e] = KIND_NONE
-        clear[e] = math.nan
-        for j in range(m + offsets.shape[1]):
-            guard[e, j] = guard_unpredicted and j < m and omask[e, j] and math.isnan(speeds[e, j])
-    decide_kernel(lc, robot, proposed, answer, ok, live, positions, velocities, radii, omask, speeds, boxes, rebound,
-                  normals, offsets, wmask, predict, track, a_hat, b_hat, guard, backups, bq, bdev, grid, holds, tails,
-                  tq, tdev, Q, plan_k, plan_pos, plan_seq, sticky, cache_v, cache_vn, cache_speed, cache_ok, u, kind,
-                  clear)
 
 
 @dataclass
@@ -235,12 +223,11 @@ class FilterEngine:
                               self._bad)
         if layer is not None:
             layer.cache_ok[:] = False  # new buffers: nothing cached
-            self._layer_args = (layer.predictors is None, layer.guard_unpredicted, layer.backups, layer._bq,
-                                layer._bdev, layer._grid, layer.holds, layer.tails, layer._tq,
-                                layer._tdev, layer._q, layer.plan_k, layer.plan_pos,
-                                layer.plan_seq, layer.sticky,
-                                *self._cache, layer.cache_ok, self._u, self._ok, self._a_hat, self._b_hat,
-                                self._guard, self._answer, self._track, self._kind, self._clear)
+            self._layer_args = (layer.predictors is None, self._track, self._a_hat, self._b_hat, self._guard,
+                                layer.guard_unpredicted, layer.backups, layer._bq, layer._bdev, layer._grid,
+                                layer.holds, layer.tails, layer._tq, layer._tdev, layer._q, layer.plan_k,
+                                layer.plan_pos, layer.plan_seq, layer.sticky, *self._cache, layer.cache_ok, self._u,
+                                self._kind, self._clear)
 
     @property
     def track(self) -> NDArray[np.complex128] | None:
@@ -287,8 +274,8 @@ class FilterEngine:
                      self._fallback)
         if layer is not None and not (nbad and self.on_infeasible == FALLBACK_CODES["none"]):
             # (with "none" the face raises on an infeasible world: no plan may move)
-            layer_kernel(layer.consts, robot, positions, velocities, radii, omask, normals, offsets, wmask, speeds,
-                         boxes, rebound, proposed, live, *self._layer_args)
+            decide_kernel(layer.consts, robot, proposed, self._answer, self._ok, live, positions, velocities, radii,
+                          omask, speeds, boxes, rebound, normals, offsets, wmask, *self._layer_args)
         return self.result
 
 

@@ -92,7 +92,7 @@ class LayerConsts(NamedTuple):
 
 
 # ---------------------------------------------------------------------------------------------- the decision
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _guarded(a_hat: F64, b_hat: F64, guard: NDArray[np.bool_], v: float, w: float) -> bool:
     """Whether (v, ω) satisfies every guarded one-step barrier row ``â·u ≥ b̂`` (to :data:`GUARD_TOL`)."""
     for r in range(b_hat.shape[0]):
@@ -101,7 +101,7 @@ def _guarded(a_hat: F64, b_hat: F64, guard: NDArray[np.bool_], v: float, w: floa
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _stable_order(keys: F64, out: NDArray[np.int64]) -> None:
     """Indices sorting ``keys`` ascending, ties in index order (insertion sort: the arrays are short)."""
     n = keys.shape[0]
@@ -116,7 +116,7 @@ def _stable_order(keys: F64, out: NDArray[np.int64]) -> None:
         out[j] = idx
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _adopt(seq: F64, backup: F64, v: float, w: float, hold: int) -> None:
     """A plan's inputs after its first: ``(v, ω)`` for ``hold`` − 1 more steps, then the backup's first ones."""
     n = seq.shape[0]
@@ -127,12 +127,13 @@ def _adopt(seq: F64, backup: F64, v: float, w: float, hold: int) -> None:
             seq[i, 0], seq[i, 1] = backup[i - hold + 1, 0], backup[i - hold + 1, 1]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved: NDArray[np.bool_],
                   live: NDArray[np.bool_], positions: F64, velocities: F64, radii: F64, omask: NDArray[np.bool_],
                   speeds: F64, boxes: F64, rebound: NDArray[np.int8], normals: F64, offsets: F64,
                   wmask: NDArray[np.bool_], predict: bool, track: C128, a_hat: F64, b_hat: F64,
-                  guard: NDArray[np.bool_], backups: F64, bq: C128, bdev: F64, grid: F64, holds: NDArray[np.int64],
+                  guard: NDArray[np.bool_], guard_unpredicted: bool, backups: F64, bq: C128, bdev: F64, grid: F64,
+                  holds: NDArray[np.int64],
                   tails: F64, tq: C128, tdev: F64, Q: F64, plan_k: NDArray[np.int64], plan_pos: NDArray[np.int64],
                   plan_seq: F64, sticky: NDArray[np.int64],
                   cache_v: C128, cache_vn: C128, cache_speed: F64, cache_ok: NDArray[np.bool_], out_u: F64,
@@ -143,7 +144,7 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
         c: The layer's constants.
         pose: Rear-axle poses (N, 3) [m, m, rad].
         proposed: The policies' proposals (N, 2) [m/s, rad/s].
-        answer: The one-step QP's answers, or their fallbacks where the QP was infeasible (N, 2).
+        answer: Written: the one-step QP's answers, or their fallbacks (as ``out_u`` holds them on entry) (N, 2).
         solved: The QP was solved (N,).
         live: Worlds to decide (N,); the others are left as they are.
         positions: Obstacle centres (N, M, 2) [m].
@@ -160,7 +161,8 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
         track: Obstacle centres at the S + 1 step ends (N, S + 1, M) [m]; written when ``predict``.
         a_hat: The one-step QP's normalised rows (N, R, 2), obstacles then walls.
         b_hat: Their right-hand sides (N, R).
-        guard: Rows every executed input must satisfy when the QP was solved (N, R).
+        guard: Written: rows every executed input must satisfy when the QP was solved (N, R).
+        guard_unpredicted: Guard the rows of obstacles the prediction cannot reproduce (NaN ``speeds``).
         backups: Backup input sequences (K, S − 1, 2).
         bq: Their body-frame centres (K, S) (:func:`body_centres`).
         bdev: Their deviations (K, S − 1) [m].
@@ -178,7 +180,7 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
         cache_vn: Its nominal velocities (N, S + 1, M) [m/s].
         cache_speed: Its nominal speeds (N, M) [m/s].
         cache_ok: Whether each world's cache holds the previous step's prediction (N,); updated.
-        out_u: Executed inputs (N, 2).
+        out_u: On entry the one-step answers (N, 2); the executed inputs on return.
         out_kind: :data:`KIND_QP`, :data:`KIND_SEARCHED`, :data:`KIND_BACKUP` or :data:`KIND_NONE` (N,).
         out_clear: Predicted clearance of the executed plan (N,) [m].
     """
@@ -197,7 +199,14 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
     dist = np.empty(ng + 1)
     order = np.empty(ng + 1, dtype=np.int64)
     reach = np.empty(radii.shape[1])
+    m = radii.shape[1]
+    one = np.int64(1)  # a typed 1, so _adopt compiles once (a literal 1 would type it a second time)
     for e in range(n):
+        answer[e, 0], answer[e, 1] = out_u[e, 0], out_u[e, 1]
+        out_kind[e] = KIND_NONE
+        out_clear[e] = math.nan
+        for j in range(guard.shape[1]):
+            guard[e, j] = guard_unpredicted and j < m and omask[e, j] and math.isnan(speeds[e, j])
         if not live[e]:
             continue
         tr = track[e]
@@ -218,7 +227,7 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
             out_u[e, 0], out_u[e, 1] = av, aw
             out_kind[e], out_clear[e] = KIND_QP, c1
             plan_k[e], plan_pos[e] = k0, 0
-            _adopt(plan_seq[e], backups[k0], av, aw, 1)
+            _adopt(plan_seq[e], backups[k0], av, aw, one)
             continue
         kb = 0
         for k in range(nk):
@@ -230,7 +239,7 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
             out_u[e, 0], out_u[e, 1] = av, aw
             out_kind[e], out_clear[e] = KIND_QP, clear[kb]
             plan_k[e], plan_pos[e], sticky[e] = kb, 0, kb
-            _adopt(plan_seq[e], backups[kb], av, aw, 1)
+            _adopt(plan_seq[e], backups[kb], av, aw, one)
             continue
         # 2. the search: the proposal, then the grid, nearest the proposal first
         for k in range(nk):
@@ -238,7 +247,8 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
         _stable_order(neg, top)
         pv, pw = proposed[e, 0], proposed[e, 1]
         cands[0, 0], cands[0, 1] = pv, pw
-        cands[1:] = grid
+        for i in range(ng):
+            cands[i + 1, 0], cands[i + 1, 1] = grid[i, 0], grid[i, 1]
         for i in range(ng + 1):
             d0, d1 = cands[i, 0] - pv, cands[i, 1] - pw
             dist[i] = d0 * Q[0, 0] * d0 + d0 * Q[0, 1] * d1 + d1 * Q[1, 0] * d0 + d1 * Q[1, 1] * d1
@@ -265,7 +275,7 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
                     out_u[e, 0], out_u[e, 1] = cv, cw
                     out_kind[e], out_clear[e] = KIND_SEARCHED, cmax
                     plan_k[e], plan_pos[e], sticky[e] = kmax, 0, kmax
-                    _adopt(plan_seq[e], backups[kmax], cv, cw, 1)
+                    _adopt(plan_seq[e], backups[kmax], cv, cw, one)
                     found = True
                     break
                 if not guarded and cmax > best_c:
@@ -316,7 +326,7 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
             out_u[e, 0], out_u[e, 1] = av, aw
             out_clear[e] = clear[kb]
             plan_k[e], plan_pos[e], sticky[e] = kb, 0, kb
-            _adopt(plan_seq[e], backups[kb], av, aw, 1)
+            _adopt(plan_seq[e], backups[kb], av, aw, one)
         elif has_plan and c_plan > best_c:
             out_u[e, 0], out_u[e, 1] = plan_seq[e, pp, 0], plan_seq[e, pp, 1]
             out_clear[e] = c_plan
@@ -325,4 +335,4 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
             out_u[e, 0], out_u[e, 1] = best_v, best_w
             out_clear[e] = best_c
             plan_k[e], plan_pos[e], sticky[e] = best_k, 0, best_k
-            _adopt(plan_seq[e], backups[best_k], best_v, best_w, 1)
+            _adopt(plan_seq[e], backups[best_k], best_v, best_w, one)

@@ -48,7 +48,7 @@ C128 = NDArray[np.complex128]
 B = NDArray[np.bool_]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _arc(v: float, w: float, th: float, dt: float) -> complex:
     """Rear-axle displacement of one held-input step from heading ``th``, complex [m]."""
     dth = w * dt
@@ -57,7 +57,7 @@ def _arc(v: float, w: float, th: float, dt: float) -> complex:
     return v * dt * cmath.exp(1j * (th + 0.5 * dth))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def body_centres(inputs: F64, dt: float, lookahead: float) -> tuple[C128, F64]:
     """Robot centres of input sequences driven from the origin, and each step's arc deviation.
 
@@ -86,7 +86,7 @@ def body_centres(inputs: F64, dt: float, lookahead: float) -> tuple[C128, F64]:
     return q, dev
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _wall_min(c: complex, normals: F64, offsets: F64, wmask: B, radius: float) -> float:
     """Smallest wall clearance of the robot disc centred at ``c`` [m] (+inf without walls)."""
     best = math.inf
@@ -96,7 +96,7 @@ def _wall_min(c: complex, normals: F64, offsets: F64, wmask: B, radius: float) -
     return best - radius
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _step_clearance(c0: complex, c1: complex, t0: NDArray[np.complex128], t1: NDArray[np.complex128], reach: F64,
                     omask: B, bound: float) -> float:
     """Smallest obstacle clearance over one step: the centre chord c0→c1 against the obstacle chords t0→t1 [m].
@@ -126,7 +126,7 @@ def _step_clearance(c0: complex, c1: complex, t0: NDArray[np.complex128], t1: ND
     return best
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def plan_clearance(x: float, y: float, th: float, v: float, w: float, q: C128, dev: F64, track: C128, reach: F64,
                    omask: B, normals: F64, offsets: F64, wmask: B, dt: float,
                    lookahead: float, radius: float, cutoff: float) -> float:
@@ -154,11 +154,12 @@ def plan_clearance(x: float, y: float, th: float, v: float, w: float, q: C128, d
     Returns:
         The lower bound on the plan's smallest clearance [m] (+inf with nothing to hit).
     """
-    return hold_clearance(x, y, th, v, w, 1, q, dev, track, reach, omask, normals, offsets, wmask, dt, lookahead,
-                          radius, cutoff)
+    # np.int64(1), not the literal 1: one compiled hold_clearance for both callers, not two
+    return hold_clearance(x, y, th, v, w, np.int64(1), q, dev, track, reach, omask, normals, offsets, wmask, dt,
+                          lookahead, radius, cutoff)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def hold_clearance(x: float, y: float, th: float, v: float, w: float, hold: int, q: C128, dev: F64, track: C128,
                    reach: F64, omask: B, normals: F64, offsets: F64, wmask: B, dt: float, lookahead: float,
                    radius: float, cutoff: float) -> float:
@@ -218,7 +219,7 @@ def hold_clearance(x: float, y: float, th: float, v: float, w: float, hold: int,
     return best
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def remaining_clearance(x: float, y: float, th: float, plan: F64, start: int, track: C128, reach: F64,
                         omask: B, normals: F64, offsets: F64, wmask: B, dt: float,
                         lookahead: float, radius: float) -> float:
@@ -244,7 +245,7 @@ def remaining_clearance(x: float, y: float, th: float, plan: F64, start: int, tr
     return best
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def sequence_clearance(pose: F64, q: C128, dev: F64, track: C128, reach: F64, omask: B, normals: F64, offsets: F64,
                        wmask: B, radius: float, out: F64) -> None:
     """Clearances of P body-frame sequences driven from one pose, written into ``out`` (P,) [m].

@@ -98,7 +98,7 @@ def motion_hints(obstacles: Sequence[Obstacle]) -> tuple[NDArray[np.float64], ND
     return speeds, boxes, rebound
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def _predict_step(z: complex, v: complex, vn: complex, speed: float, x_lo: float, x_hi: float, y_lo: float,
                   y_hi: float, rebound: int, dt: float) -> tuple[complex, complex, complex]:
     """One step of the sampled-motion rule for one obstacle: ``(z, v_step, v_nominal)`` at the next step."""
@@ -123,7 +123,7 @@ def _predict_step(z: complex, v: complex, vn: complex, speed: float, x_lo: float
     return z1, (complex(xt, yt) - z1) / dt, vn1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np.bool_], speeds: F64, boxes: F64,
                   rebound: NDArray[np.int8], normals: F64, offsets: F64, wmask: NDArray[np.bool_], dt: float,
                   out: Complex, out_v: Complex, out_vn: Complex, out_speed: F64, cached: bool,

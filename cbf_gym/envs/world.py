@@ -67,11 +67,12 @@ class World:
         self.steps = 0
         self.action = (0.0, 0.0)  # physical (v [m/s], ω [rad/s]) of the last step
         ob = self.obstacles
-        # One-world arrays for the step kernels: views of the set's live arrays (updated in place), no copies.
+        # One-world arrays for the step kernels: views of the set's live arrays (updated in place), no copies. Writable
+        # ones (the kernels only read them), as the vector env's are: both envs then run the same compiled kernels.
         self._pose = np.array([self.pose])
-        self._goal2 = self.goal.reshape(1, 3)
-        self._z, self._vz = ob.z.reshape(1, -1), ob.vz.reshape(1, -1)
-        self._radii = ob.radii.reshape(1, -1)
+        self._goal2 = self.goal.reshape(1, 3).copy()
+        self._z, self._vz = ob.live_arrays()
+        self._radii = ob.radii.reshape(1, -1).copy()
         self._rsum2 = self.rsum.reshape(1, -1)
         self._mask = np.ones((1, self.n), dtype=bool)
         self._u = np.zeros((2, 1))  # (v, ω) of the step being taken, as (N,) rows
@@ -86,14 +87,13 @@ class World:
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for name in ("_z", "_vz", "_radii", "_engine_view"):  # views of the set's arrays: rebuilt, never copies
+        for name in ("_z", "_vz", "_engine_view"):  # views of the set's arrays: rebuilt, never copies
             state.pop(name)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        ob = self.obstacles
-        self._z, self._vz, self._radii = ob.z.reshape(1, -1), ob.vz.reshape(1, -1), ob.radii.reshape(1, -1)
+        self._z, self._vz = self.obstacles.live_arrays()
         self._engine_view = None
 
     @property
@@ -174,7 +174,9 @@ class World:
             view = self._engine_view = OneWorld(self._pose[0].copy(), ob.z.view(np.float64).reshape(-1, 2),
                                                 ob.vz.view(np.float64).reshape(-1, 2), ob.radii, self.walls,
                                                 *self.hints)
-        view.robot = self._pose.copy()
+        robot = self._pose.copy()
+        robot.setflags(write=False)  # as a SafetyBatch's: the same compiled kernels as the vector face's
+        view.robot = robot
         return view
 
     def snapshot_positions(self) -> tuple[complex, NDArray[np.complex128]]:

@@ -180,6 +180,14 @@ class ObstacleSet:
         """Velocities held over the coming step, shape (N, 2) [m/s] (a new array)."""
         return self._motion.vz.view(np.float64).reshape(-1, 2).copy()
 
+    def live_arrays(self) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+        """Writable (1, N) views of the live complex centres and velocities, updated in place by :meth:`step`.
+
+        For compiled kernels that only read them (writable, as the vector env's arrays are, so that both envs run
+        the same compiled kernels); :attr:`z` and :attr:`vz` are the read-only faces of the same memory.
+        """
+        return self._motion.z.reshape(1, -1), self._motion.vz.reshape(1, -1)
+
     @property
     def dt(self) -> float:
         """Length of the step the velocities are planned for [s]."""
