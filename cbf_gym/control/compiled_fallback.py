@@ -18,20 +18,20 @@ from numba import njit
 from numpy.typing import NDArray
 
 from cbf_gym.control.compiled_filter import F64, B, _bool
-from cbf_gym.params import FALLBACK_REG
 
 __all__ = ["compiled_maximin"]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _maximin(worlds: NDArray[np.int64], a_hat: F64, b_hat: F64, obstacle_mask: B, wall_mask: B, params: F64,
-             eps_reg: float, u: F64, kind: NDArray[np.int64]) -> None:
+def _maximin(worlds: NDArray[np.int64], a_hat: F64, b_hat: F64, obstacle_mask: B, wall_mask: B,
+             consts: NDArray[np.void], u: F64, kind: NDArray[np.int64]) -> None:
     """:func:`cbf_gym.control.batched_fallback.batched_maximin` for the listed worlds (see there), in place.
 
     The projection of c = (0, 0, 1/ε) onto {z = (v, ω, t)} as ``project(..., phases=((1, 2, 3),))``: the point
     itself, else the nearest KKT point over every active set of 1, 2 and 3 rows in that order.
     """
-    vmax, wmax, tol, tiny = params[7], params[8], params[9], params[10]
+    kc = consts[0]  # a FILTER_CONSTS record
+    vmax, wmax, tol, tiny, eps_reg = kc.v_max, kc.omega_max, kc.feas_tol, kc.tiny, kc.fallback_reg
     lo0, hi0, lo1, hi1 = -vmax, vmax, -wmax, wmax
     mid0, mid1 = 0.5 * (lo0 + hi0), 0.5 * (lo1 + hi1)
     half0, half1 = 0.5 * (hi0 - lo0), 0.5 * (hi1 - lo1)
@@ -169,7 +169,7 @@ def _vertex(ra: F64, rb: F64, c0: F64, k: int, i: int, i2: int, i3: int, tol: fl
 
 
 def compiled_maximin(worlds: NDArray[np.intp], a_hat: NDArray[np.float64], b_hat: NDArray[np.float64],
-                     obstacle_mask: NDArray[np.bool_], wall_mask: NDArray[np.bool_], params: NDArray[np.float64],
+                     obstacle_mask: NDArray[np.bool_], wall_mask: NDArray[np.bool_], consts: NDArray[np.void],
                      u: NDArray[np.float64], kind: NDArray[np.intp]) -> None:
     """The maximin fallback of the listed worlds, compiled, written into ``u`` (N, 2) and ``kind`` (N,).
 
@@ -179,11 +179,11 @@ def compiled_maximin(worlds: NDArray[np.intp], a_hat: NDArray[np.float64], b_hat
         b_hat: Their right-hand sides, (N, M + W).
         obstacle_mask: Real obstacle rows (N, M).
         wall_mask: Real wall rows (N, W).
-        params: Scalars from :func:`kernel_constants`.
+        consts: The :func:`~cbf_gym.control.kernel_consts.filter_consts` record.
         u: Executed inputs (N, 2), overwritten at ``worlds``.
         kind: Fallback codes (N,) (``MAXIMIN`` = 1, ``BRAKE`` = 2), overwritten at ``worlds``.
     """
     codes = np.zeros(kind.shape[0], dtype=np.int64)
     _maximin(np.ascontiguousarray(worlds, dtype=np.int64), a_hat, b_hat, _bool(obstacle_mask), _bool(wall_mask),
-             params, FALLBACK_REG, u, codes)
+             consts, u, codes)
     kind[worlds] = codes[worlds]

@@ -1,17 +1,12 @@
-"""The pure one-step filter of N worlds as one compiled loop (numba): the fast form of ``BatchedCBFQP``.
+"""The one-step filter of N worlds as one compiled loop (numba): barrier rows, tightening, the exact 2-variable QP.
 
-:class:`~cbf_gym.control.batched_filter.BatchedCBFQP` in numpy pays for ~170 array calls per solve, so at
-N ≤ 1024 the call overhead, not the math, sets its speed. :func:`filter_kernel` is the same computation as
-one ``@njit(cache=True)`` loop over worlds, formula for formula in the same order (hence the same numbers
-to round-off): the barrier rows of obstacles and walls (:mod:`cbf_gym.core.batched`) with the sampled-data
-tightening and row normalisation, the box-redundancy test, the already-safe shortcut, and the exact
-2-variable QP min (u − u_ref)ᵀQ(u − u_ref) s.t. rows and box by the active-set enumeration of
-:func:`cbf_gym.solvers.batched.project` (the proposal; each single row; each pair of rows; within a phase
-the nearest KKT point, first in enumeration order on ties). The pure filter only (no CLF row); worlds
-whose QP is infeasible are flagged and left to the numpy maximin fallback of the caller.
-
-The numpy kernel stays the reference (tests compare the two); this module holds no other copy of the math.
-The first call in a fresh environment compiles (a few seconds, then cached on disk next to this file).
+:func:`onestep_kernel` per world: the barrier rows of obstacles and walls with the sampled-data tightening and row
+normalisation, the box-redundancy test, the already-safe shortcut, and the exact 2-variable QP
+min (u − u_ref)ᵀQ(u − u_ref) s.t. rows and box by active-set enumeration (the proposal; each single row; each pair
+of rows; within a phase the nearest KKT point, first in enumeration order on ties) — or, for the CLF row, daqp and
+OSQP, another back end's answers to the *same* rows. Worlds whose QP is infeasible are listed for the caller's
+maximin fallback (:mod:`cbf_gym.control.compiled_fallback`). The numpy oracle is
+``tests/oracles/batched_filter.py``; this module holds the one production copy of these formulas.
 """
 
 from __future__ import annotations
@@ -22,9 +17,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from cbf_gym.params import ACTIVE_TOL, FEAS_TOL, REDUNDANT_MARGIN, SHORTCUT_MARGIN, TINY_GRADIENT, TINY_PIVOT
-
-__all__ = ["filter_kernel", "kernel_constants", "point_bounds"]
+__all__ = ["filter_kernel", "onestep_kernel"]
 
 F64 = NDArray[np.float64]
 B = NDArray[np.bool_]
@@ -40,17 +33,28 @@ def _feasible(wa0: F64, wa1: F64, wb: F64, cnt: int, px: float, py: float, tol: 
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _kernel(robot: F64, positions: F64, velocities: F64, radii: F64, obstacle_mask: B, wall_normals: F64,
-            wall_offsets: F64, wall_mask: B, u_ref: F64, params: F64, linv: F64, u: F64, ok: B, shortcut: B,
-            active: B, min_h: F64, a_hat: F64, b_hat: F64, used: B) -> None:
-    """The loop over worlds; inputs as :func:`filter_kernel`, outputs written into ``u`` … ``used``."""
-    # params: lookahead, robot radius + margin, point speed, point accel, dt, alpha, sampled (0/1),
-    #         v_max, ω_max, FEAS_TOL, TINY, REDUNDANT_MARGIN, TINY_GRADIENT, SHORTCUT_MARGIN, ACTIVE_TOL
-    lk, rad, speed, accel, dt, alpha, sampled = params[0], params[1], params[2], params[3], params[4], params[5], \
-        params[6]
-    vmax, wmax, tol, tiny, red, tgrad, smargin, atol = params[7], params[8], params[9], params[10], \
-        params[11], params[12], params[13], params[14]
-    li00, li10, li11 = linv[0], linv[1], linv[2]  # L⁻¹ = [[li00, 0], [li10, li11]] of P = 2Q = LLᵀ
+def onestep_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, obstacle_mask: B, wall_normals: F64,
+                   wall_offsets: F64, wall_mask: B, u_ref: F64, live: B, given: bool, given_u: F64, given_ok: B,
+                   consts: NDArray[np.void], on_infeasible: int, u: F64, ok: B, shortcut: B, active: B, min_h: F64,
+                   a_hat: F64, b_hat: F64, used: B, fallback: NDArray[np.int64], bad: NDArray[np.int64]) -> int:
+    """The one-step filter of N worlds in place: rows, exact QP (or the ``given`` answers), braking where asked.
+
+    Inputs as :func:`filter_kernel`; ``consts`` a :data:`~cbf_gym.control.kernel_consts.FILTER_CONSTS` record;
+    ``given``: take ``given_u``/``given_ok`` (another back end's answers to the *same* rows: the CLF row, daqp,
+    OSQP) instead of this exact QP; ``on_infeasible`` 0 (the caller falls back), 1 (brake) or 2 (the caller
+    raises; a world being reset (``live`` False) gets any input). Outputs are written into ``u`` … ``used``;
+    ``fallback`` gets 0 (none) or 2 (brake) here, 1 (maximin) from the caller's fallback.
+
+    Returns:
+        The number of worlds whose QP is infeasible and that need the caller's fallback (listed in ``bad``).
+    """
+    kc = consts[0]
+    lk, rad, speed, accel, dt, alpha, sampled = kc.lookahead, kc.radius, kc.point_speed, kc.point_accel, kc.dt, \
+        kc.alpha, kc.sampled
+    vmax, wmax, tol, tiny, red = kc.v_max, kc.omega_max, kc.feas_tol, kc.tiny, kc.redundant
+    tgrad, smargin, atol = kc.tiny_gradient, kc.shortcut_margin, kc.active_tol
+    q00, q01, q10, q11 = kc.q00, kc.q01, kc.q10, kc.q11
+    li00, li10, li11 = kc.li00, kc.li10, kc.li11  # L⁻¹ = [[li00, 0], [li10, li11]] of P = 2Q = LLᵀ
     n, m = radii.shape
     nw = wall_offsets.shape[1]
     nr = m + nw
@@ -121,9 +125,9 @@ def _kernel(robot: F64, positions: F64, velocities: F64, radii: F64, obstacle_ma
             ok[e] = True
             continue
         # the QP as a projection of p0 = −L⁻¹q (q = −2Q u_ref) onto the rows (L⁻¹a)·p ≥ b
-        q0 = -2.0 * v0 * linv[3] + -2.0 * w0 * linv[4]  # q = −2 u_ref Qᵀ (linv[3:7] hold Q row-major)
-        q1 = -2.0 * v0 * linv[5] + -2.0 * w0 * linv[6]
-        x0 = -(q0 * li00 + q1 * 0.0)
+        q0 = -2.0 * v0 * q00 + -2.0 * w0 * q01  # q = −2 u_ref Qᵀ
+        q1 = -2.0 * v0 * q10 + -2.0 * w0 * q11
+        x0 = -q0 * li00
         y0 = -(q0 * li10 + q1 * li11)
         cnt = 0
         empty = False
@@ -202,51 +206,24 @@ def _kernel(robot: F64, positions: F64, velocities: F64, radii: F64, obstacle_ma
         for j in range(nr):
             if used[e, j] and a_hat[e, j, 0] * ux + a_hat[e, j, 1] * uy - b_hat[e, j] <= atol:
                 active[e, j] = True
-
-
-def point_bounds(lookahead: float, v_max: float, omega_max: float) -> tuple[float, float]:
-    """Speed [m/s] and acceleration [m/s²] bounds of the point l ahead of the axle under a held (v, ω)."""
-    speed = math.hypot(v_max, lookahead * omega_max)
-    return speed, omega_max * speed
-
-
-def kernel_constants(lookahead: float, radius: float, point_speed: float, point_accel: float, dt: float,
-                     alpha: float, sampled_data: bool, v_max: float, omega_max: float,
-                     Q: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The kernel's scalar parameters and its metric (built once per filter).
-
-    Args:
-        lookahead: l [m] (0 for the centre-point barrier).
-        radius: Robot radius plus margin [m].
-        point_speed: Bound on the controlled point's speed [m/s].
-        point_accel: Bound on its acceleration [m/s²].
-        dt: Control period [s].
-        alpha: CBF gain α [1/s].
-        sampled_data: Tighten the rows for the held control.
-        v_max: Speed bound [m/s].
-        omega_max: Turn-rate bound [rad/s].
-        Q: Tracking weight (2, 2), symmetric positive definite.
-
-    Returns:
-        ``(params (15,), metric (7,))``: the scalars in the kernel's order, and (l11⁻¹, −l21/(l11 l22),
-        l22⁻¹) of the Cholesky factor of P = 2Q followed by Q row-major.
-
-    Raises:
-        ValueError: If Q is not a finite symmetric positive definite (2, 2) matrix.
-    """
-    Q = np.asarray(Q, dtype=np.float64)
-    if Q.shape != (2, 2) or not np.all(np.isfinite(Q)) or Q[0, 1] != Q[1, 0] or Q[0, 0] <= 0 \
-            or np.linalg.det(Q) <= 0:
-        raise ValueError(f"Q must be a symmetric positive definite (2, 2) matrix, got {Q!r}")
-    P = 2.0 * Q  # the Cholesky factor as cbf_gym.solvers.batched._cholesky2
-    l11 = np.sqrt(P[0, 0])
-    l21 = P[1, 0] / l11
-    l22 = np.sqrt(P[1, 1] - l21 * l21)
-    metric = np.array([1.0 / l11, -l21 / (l11 * l22), 1.0 / l22, Q[0, 0], Q[0, 1], Q[1, 0], Q[1, 1]])
-    params = np.array([lookahead, radius, point_speed, point_accel, dt, alpha, 1.0 if sampled_data else 0.0,
-                       v_max, omega_max, FEAS_TOL, TINY_PIVOT, REDUNDANT_MARGIN, TINY_GRADIENT, SHORTCUT_MARGIN,
-                       ACTIVE_TOL], dtype=np.float64)
-    return params, metric
+    nbad = 0
+    for e in range(n):
+        fallback[e] = 0
+        if given:  # another back end's answer to the same rows
+            u[e, 0], u[e, 1] = given_u[e, 0], given_u[e, 1]
+            ok[e] = given_ok[e]
+            shortcut[e] = False
+            for j in range(nr):
+                active[e, j] = ok[e] and used[e, j] and a_hat[e, j, 0] * u[e, 0] + a_hat[e, j, 1] * u[e, 1] \
+                    - b_hat[e, j] <= atol
+        if not ok[e]:
+            if on_infeasible == 1 or (on_infeasible == 2 and not live[e]):  # brake; a world being reset: any input
+                u[e, 0], u[e, 1] = 0.0, 0.0
+                fallback[e] = 2 if on_infeasible == 1 else 0
+            else:
+                bad[nbad] = e
+                nbad += 1
+    return nbad
 
 
 def _f64(x: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -257,15 +234,14 @@ def _bool(x: NDArray[np.bool_]) -> NDArray[np.bool_]:
     return np.ascontiguousarray(x, dtype=np.bool_)
 
 
-def filter_kernel(batch: object, u_ref: NDArray[np.float64], params: NDArray[np.float64],
-                  metric: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+def filter_kernel(batch: object, u_ref: NDArray[np.float64],
+                  consts: NDArray[np.void]) -> tuple[NDArray[np.float64], ...]:
     """The pure one-step filter of N worlds, compiled (see the module docstring).
 
     Args:
         batch: A :class:`cbf_gym.SafetyBatch` (or anything with its fields).
         u_ref: Physical proposals (N, 2) [m/s, rad/s].
-        params: Scalars from :func:`kernel_constants`.
-        metric: Metric from :func:`kernel_constants`.
+        consts: The :func:`~cbf_gym.control.kernel_consts.filter_consts` record.
 
     Returns:
         ``(u (N, 2), ok (N,), shortcut (N,), active (N, R), min_h (N,), a_hat (N, R, 2), b_hat (N, R),
@@ -297,7 +273,8 @@ def filter_kernel(batch: object, u_ref: NDArray[np.float64], params: NDArray[np.
     a_hat = np.empty((n, nr, 2))
     b_hat = np.empty((n, nr))
     used = np.empty((n, nr), dtype=np.bool_)
-    _kernel(_f64(batch.robot), _f64(batch.obstacle_positions), _f64(batch.obstacle_velocities), radii,
-            _bool(batch.obstacle_mask), _f64(batch.wall_normals), offsets, _bool(batch.wall_mask), u_ref, params,
-            metric, u, ok, shortcut, active, min_h, a_hat, b_hat, used)
+    onestep_kernel(_f64(batch.robot), _f64(batch.obstacle_positions), _f64(batch.obstacle_velocities), radii,
+                   _bool(batch.obstacle_mask), _f64(batch.wall_normals), offsets, _bool(batch.wall_mask), u_ref,
+                   np.ones(n, dtype=np.bool_), False, u, ok, consts, 0, u, ok, shortcut, active, min_h, a_hat, b_hat,
+                   used, np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
     return u, ok, shortcut, active, min_h, a_hat, b_hat, used

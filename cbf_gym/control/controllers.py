@@ -6,12 +6,12 @@ same fields as the environment's ``safety_state()``), so they work inside and ou
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from cbf_gym.control.kernel_consts import point_bounds
 from cbf_gym.core.certificates import (
     BarrierTerms,
     QuadraticCLF,
@@ -100,10 +100,8 @@ class CLFCBFQP:
             raise ValueError("sampled_data tightening is defined for the rear_axle and traditional barriers")
         self.sampled_data = bool(sampled_data)
         point = r.lookahead if barrier == "rear_axle" else 0.0
-        # Bounds on the controlled point's speed [m/s] and acceleration [m/s²] under a held (v, ω):
-        # ċ = v·e_θ + lω·e_θ⊥, c̈ = vω·e_θ⊥ − lω²·e_θ.
-        self._point_speed = math.hypot(r.v_max, point * r.omega_max)
-        self._point_accel = r.omega_max * self._point_speed
+        # bounds on the controlled point's speed [m/s] and acceleration [m/s²] under a held (v, ω)
+        self._point_speed, self._point_accel = point_bounds(point, r.v_max, r.omega_max)
 
     @property
     def max_barriers(self) -> int:

@@ -3,9 +3,9 @@
 ``SafetyFilter`` (N = 1) and ``VectorSafetyFilter`` (N worlds) are thin faces of :class:`FilterEngine`. Per step it
 runs, for every live world, three compiled stages:
 
-1. :func:`onestep_kernel`: the barrier rows of obstacles and walls with their sampled-data tightening and the exact
-   2-variable QP (:func:`cbf_gym.control.compiled_filter._kernel`; the already-safe shortcut first), or answers a
-   caller solved elsewhere (the CLF row, daqp, OSQP: ``given``) for the *same* rows; braking where asked;
+1. :func:`cbf_gym.control.compiled_filter.onestep_kernel`: the barrier rows of obstacles and walls with their
+   sampled-data tightening and the exact 2-variable QP (the already-safe shortcut first), or answers a caller solved
+   elsewhere (the CLF row, daqp, OSQP: ``given``) for the *same* rows; braking where asked;
 2. the maximin fallback of the worlds whose QP is infeasible (walls kept hard,
    :mod:`cbf_gym.control.compiled_fallback`), only when there are such worlds;
 3. with a horizon layer, :func:`cbf_gym.control.horizon_kernels.decide_kernel`: guard rows, then verify, search
@@ -23,17 +23,16 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
 from cbf_gym.control.compiled_fallback import _maximin
-from cbf_gym.control.compiled_filter import _kernel, kernel_constants, point_bounds
+from cbf_gym.control.compiled_filter import onestep_kernel
 from cbf_gym.control.horizon_kernels import KIND_NONE, decide_kernel
 from cbf_gym.control.horizon_layer import HorizonLayer
-from cbf_gym.params import FALLBACK_REG, Params
+from cbf_gym.control.kernel_consts import filter_consts
+from cbf_gym.params import Params
 
-__all__ = ["FALLBACK_CODES", "FALLBACK_NAMES", "EngineResult", "FilterEngine", "OneWorld", "one_world",
-           "onestep_kernel"]
+__all__ = ["FALLBACK_CODES", "FALLBACK_NAMES", "EngineResult", "FilterEngine", "OneWorld", "one_world"]
 
 FALLBACK_CODES = {"fallback": 0, "brake": 1, "none": 2}  # what an infeasible world executes
 FALLBACK_NAMES = np.array(["", "maximin", "brake"])  # the info's name of each EngineResult.fallback code
@@ -100,40 +99,6 @@ def one_world(s: Any) -> OneWorld:
                     getattr(s, "obstacle_rebound", None))
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def onestep_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, omask: B, normals: F64, offsets: F64,
-                   wmask: B, proposed: F64, live: B, given: bool, given_u: F64, given_ok: B, kparams: F64, metric: F64,
-                   on_infeasible: int, u: F64, ok: B, shortcut: B, active: B, min_h: F64, a_hat: F64, b_hat: F64,
-                   used: B, fallback: NDArray[np.int64], bad: NDArray[np.int64]) -> int:
-    """The one-step filter of N worlds in place: rows, exact QP (or the ``given`` answers), braking where asked.
-
-    Returns the number of worlds whose QP is infeasible and that need the caller's fallback (listed in ``bad``);
-    ``fallback`` gets 0 (none) or 2 (brake) here, 1 (maximin) from the caller's :func:`_maximin`.
-    """
-    n = radii.shape[0]
-    _kernel(robot, positions, velocities, radii, omask, normals, offsets, wmask, proposed, kparams, metric, u, ok,
-            shortcut, active, min_h, a_hat, b_hat, used)
-    nbad = 0
-    atol = kparams[14]
-    for e in range(n):
-        fallback[e] = 0
-        if given:  # another back end's answer to the same rows
-            u[e, 0], u[e, 1] = given_u[e, 0], given_u[e, 1]
-            ok[e] = given_ok[e]
-            shortcut[e] = False
-            for j in range(a_hat.shape[1]):
-                active[e, j] = ok[e] and used[e, j] and a_hat[e, j, 0] * u[e, 0] + a_hat[e, j, 1] * u[e, 1] \
-                    - b_hat[e, j] <= atol
-        if not ok[e]:
-            if on_infeasible == 1 or (on_infeasible == 2 and not live[e]):  # brake; a world being reset: any input
-                u[e, 0], u[e, 1] = 0.0, 0.0
-                fallback[e] = 2 if on_infeasible == 1 else 0
-            else:
-                bad[nbad] = e
-                nbad += 1
-    return nbad
-
-
 @dataclass
 class EngineResult:
     """One step of N worlds: views of the engine's buffers, valid until its next step.
@@ -186,12 +151,9 @@ class FilterEngine:
             raise ValueError(f"margin must be finite and >= 0, got {margin!r}")
         if on_infeasible not in FALLBACK_CODES:
             raise ValueError(f"on_infeasible must be one of {tuple(FALLBACK_CODES)}, got {on_infeasible!r}")
-        r, c = params.robot, params.controller
         self.params, self.n, self.layer = params, int(n_worlds), layer
-        lookahead = r.lookahead if barrier == "rear_axle" else 0.0
-        speed, accel = point_bounds(lookahead, r.v_max, r.omega_max)
-        self.kparams, self.metric = kernel_constants(lookahead, r.radius + float(margin), speed, accel, params.sim.dt,
-                                                     c.alpha, bool(sampled_data), r.v_max, r.omega_max, c.Q)
+        lookahead = params.robot.lookahead if barrier == "rear_axle" else 0.0
+        self.consts = filter_consts(params, lookahead, float(margin), bool(sampled_data))
         self.on_infeasible = FALLBACK_CODES[on_infeasible]
         self._shape: tuple[int, int] | None = None
         self._no_given = (np.zeros((self.n, 2)), np.zeros(self.n, dtype=np.bool_))
@@ -218,7 +180,7 @@ class FilterEngine:
         self.result = EngineResult(self._u, self._answer, self._ok, self._shortcut, self._active, self._min_h,
                                    self._fallback, self._kind, self._clear, self._a_hat, self._b_hat)
         self._bad = np.empty(n, dtype=np.int64)
-        self._onestep_tail = (self.kparams, self.metric, self.on_infeasible, self._u, self._ok, self._shortcut,
+        self._onestep_tail = (self.consts, self.on_infeasible, self._u, self._ok, self._shortcut,
                               self._active, self._min_h, self._a_hat, self._b_hat, self._used, self._fallback,
                               self._bad)
         if layer is not None:
@@ -270,8 +232,7 @@ class FilterEngine:
         nbad = onestep_kernel(robot, positions, velocities, radii, omask, normals, offsets, wmask, proposed, live,
                               given is not None, gu, gok, *self._onestep_tail)
         if nbad and self.on_infeasible == FALLBACK_CODES["fallback"]:
-            _maximin(self._bad[:nbad], self._a_hat, self._b_hat, omask, wmask, self.kparams, FALLBACK_REG, self._u,
-                     self._fallback)
+            _maximin(self._bad[:nbad], self._a_hat, self._b_hat, omask, wmask, self.consts, self._u, self._fallback)
         if layer is not None and not (nbad and self.on_infeasible == FALLBACK_CODES["none"]):
             # (with "none" the face raises on an infeasible world: no plan may move)
             decide_kernel(layer.consts, robot, proposed, self._answer, self._ok, live, positions, velocities, radii,

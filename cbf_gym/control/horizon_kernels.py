@@ -37,7 +37,6 @@ centres at ``p + e^{iθ}·q``, ``q`` the centres from the origin, computed once 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -52,7 +51,6 @@ __all__ = [
     "KIND_QP",
     "KIND_SEARCHED",
     "PLAN_KINDS",
-    "LayerConsts",
     "decide_kernel",
 ]
 
@@ -62,33 +60,6 @@ GUARD_TOL = 1e-7  # [row units] a guarded row counts as satisfied down to this (
 
 F64 = NDArray[np.float64]
 C128 = NDArray[np.complex128]
-
-
-class LayerConsts(NamedTuple):
-    """The layer's scalar parameters, typed, built once from :class:`~cbf_gym.params.Params`.
-
-    Attributes:
-        dt: Control period [s].
-        lookahead: l, rear axle to robot centre [m].
-        radius: Robot radius [m].
-        margin: Smallest predicted clearance of a verified plan [m].
-        steps: Horizon S [steps].
-        chunk: Candidates of the search's first pass [count].
-        search_backups: Backups tried after each candidate of the first two passes [count].
-        tolerance: Largest mismatch between predicted and observed obstacles at which the cached prediction is
-            shifted rather than recomputed [m], [m/s].
-        refresh: Remaining steps of the last verified plan below which the held search runs [steps].
-    """
-
-    dt: float
-    lookahead: float
-    radius: float
-    margin: float
-    steps: int
-    chunk: int
-    search_backups: int
-    tolerance: float
-    refresh: int
 
 
 # ---------------------------------------------------------------------------------------------- the decision
@@ -128,7 +99,7 @@ def _adopt(seq: F64, backup: F64, v: float, w: float, hold: int) -> None:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved: NDArray[np.bool_],
+def decide_kernel(consts: NDArray[np.void], pose: F64, proposed: F64, answer: F64, solved: NDArray[np.bool_],
                   live: NDArray[np.bool_], positions: F64, velocities: F64, radii: F64, omask: NDArray[np.bool_],
                   speeds: F64, boxes: F64, rebound: NDArray[np.int8], normals: F64, offsets: F64,
                   wmask: NDArray[np.bool_], predict: bool, track: C128, a_hat: F64, b_hat: F64,
@@ -141,7 +112,7 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
     """The layer's step for N worlds (see the module docstring); state and outputs are written in place.
 
     Args:
-        c: The layer's constants.
+        consts: The layer's :data:`~cbf_gym.control.kernel_consts.LAYER_CONSTS` record.
         pose: Rear-axle poses (N, 3) [m, m, rad].
         proposed: The policies' proposals (N, 2) [m/s, rad/s].
         answer: Written: the one-step QP's answers, or their fallbacks (as ``out_u`` holds them on entry) (N, 2).
@@ -184,6 +155,7 @@ def decide_kernel(c: LayerConsts, pose: F64, proposed: F64, answer: F64, solved:
         out_kind: :data:`KIND_QP`, :data:`KIND_SEARCHED`, :data:`KIND_BACKUP` or :data:`KIND_NONE` (N,).
         out_clear: Predicted clearance of the executed plan (N,) [m].
     """
+    c = consts[0]
     n = pose.shape[0]
     nk = bq.shape[0]
     ng = grid.shape[0]

@@ -45,7 +45,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cbf_gym.control.horizon_kernels import PLAN_KINDS, LayerConsts
+from cbf_gym.control.horizon_kernels import PLAN_KINDS
+from cbf_gym.control.kernel_consts import layer_consts
 from cbf_gym.control.plan_geometry import backup_library, body_centres, candidate_grid
 from cbf_gym.control.predict import Predictor
 from cbf_gym.params import Params
@@ -79,10 +80,7 @@ class HorizonLayer:
             raise TypeError(f"predictor must have reset() and track(state, steps), got {type(predictor).__name__}")
         self.n = int(n_worlds)
         self.predictors = None if predictor is None else [copy.deepcopy(predictor) for _ in range(self.n)]
-        self.consts = LayerConsts(dt=float(dt), lookahead=float(r.lookahead), radius=float(r.radius),
-                                  margin=float(hp.clearance_margin), steps=int(self.steps),
-                                  chunk=int(hp.search_chunk), search_backups=int(hp.search_backups),
-                                  tolerance=float(hp.match_tolerance), refresh=round(hp.hold_refresh / dt))
+        self.consts = layer_consts(params, self.steps)
         self.holds = np.array(hp.hold_steps(dt), dtype=np.int64)  # the held search's hold lengths [steps]
         self.guard_unpredicted = bool(hp.guard_unpredicted)
         self.backups, self.backup_names = backup_library(hp, r.v_max, r.omega_max, dt, self.steps - 1)

@@ -123,13 +123,16 @@ def test_backend_choice_and_validation() -> None:
         BatchedCBFQP(clf=True, backend="compiled")
 
 
-def test_kernel_constants_reject_a_bad_metric() -> None:
-    from cbf_gym.control.compiled_filter import kernel_constants
+def test_filter_consts_name_their_fields() -> None:
+    from cbf_gym.control.kernel_consts import FILTER_CONSTS, filter_consts
 
-    with pytest.raises(ValueError, match="Q must be"):
-        kernel_constants(0.15, 0.25, 2.0, 3.0, 0.1, 1.5, True, 2.0, 1.5, np.array([[1.0, 2.0], [2.0, 1.0]]))
-    params, metric = kernel_constants(0.15, 0.25, 2.0, 3.0, 0.1, 1.5, True, 2.0, 1.5, Params().controller.Q)
-    assert params.shape == (15,) and metric.shape == (7,) and np.isfinite(metric).all()
+    p = Params()
+    k = filter_consts(p, p.robot.lookahead, margin=0.05)
+    assert k.dtype == FILTER_CONSTS and k.shape == (1,) and not k.flags.writeable
+    assert k["radius"][0] == p.robot.radius + 0.05 and k["alpha"][0] == p.controller.alpha and k["sampled"][0]
+    # L⁻¹ of P = 2Q: L⁻ᵀL⁻¹ = P⁻¹
+    li = np.array([[k["li00"][0], 0.0], [k["li10"][0], k["li11"][0]]])
+    np.testing.assert_allclose(li.T @ li, np.linalg.inv(2.0 * np.asarray(p.controller.Q)), rtol=1e-12)
 
 
 def test_compiled_rejects_mismatched_shapes() -> None:

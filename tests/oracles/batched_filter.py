@@ -126,13 +126,12 @@ class BatchedCBFQP:
         self.backend = "numpy" if backend == "numpy" or self.use_clf else "compiled"
         if self.backend == "compiled":  # numba is imported (and the kernel loaded from its cache) only here
             from cbf_gym.control.compiled_fallback import compiled_maximin
-            from cbf_gym.control.compiled_filter import filter_kernel, kernel_constants
+            from cbf_gym.control.compiled_filter import filter_kernel
+            from cbf_gym.control.kernel_consts import filter_consts
 
             self._compiled = filter_kernel
             self._compiled_maximin = compiled_maximin if compiled_fallback else None
-            self._constants = kernel_constants(self.lookahead, r.radius + self.margin, self._point_speed,
-                                               self._point_accel, self.params.sim.dt, self.params.controller.alpha,
-                                               self.sampled_data, r.v_max, r.omega_max, self.params.controller.Q)
+            self._constants = filter_consts(self.params, self.lookahead, self.margin, self.sampled_data)
 
     def solve(self, batch: Any, u_ref: NDArray[np.float64]) -> BatchedFilterResult:
         """Filter N proposals against N worlds.
@@ -203,7 +202,7 @@ class BatchedCBFQP:
 
     def _solve_compiled(self, batch: Any, u_ref: NDArray[np.float64]) -> BatchedFilterResult:
         """:meth:`solve` of the pure filter on the compiled kernel; infeasible worlds take the numpy fallback."""
-        u, ok, shortcut, active, min_h, a_hat, b_hat, _used = self._compiled(batch, u_ref, *self._constants)
+        u, ok, shortcut, active, min_h, a_hat, b_hat, _used = self._compiled(batch, u_ref, self._constants)
         n = u.shape[0]
         fallback = np.zeros(n, dtype=np.intp)
         delta = np.zeros(n)
@@ -211,7 +210,7 @@ class BatchedCBFQP:
             bad = np.flatnonzero(~ok)
             delta[bad] = np.nan
             if self.on_infeasible == "fallback" and self._compiled_maximin is not None:
-                self._compiled_maximin(bad, a_hat, b_hat, batch.obstacle_mask, batch.wall_mask, self._constants[0], u,
+                self._compiled_maximin(bad, a_hat, b_hat, batch.obstacle_mask, batch.wall_mask, self._constants, u,
                                        fallback)
             elif self.on_infeasible == "fallback":
                 m = batch.obstacle_radii.shape[1]
