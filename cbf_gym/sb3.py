@@ -66,20 +66,24 @@ class VecEnvAdapter(VecEnv):
 
     # ------------------------------------------------------------------ info conversion
     def _split(self, info: dict[str, Any]) -> list[dict[str, Any]]:
-        """Gymnasium's dict of arrays with ``_key`` masks → one dict per world."""
+        """Gymnasium's dict of arrays with ``_key`` masks → one dict per world (Python scalars, rows as arrays)."""
         out: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         for key, value in info.items():
-            if key.startswith("_") or key in ("final_obs", "final_info"):
+            if key[:1] == "_" or key in ("final_obs", "final_info"):
                 continue
             mask = info.get("_" + key)
             if isinstance(value, dict):  # a nested vector info
                 value = self._split(value)
-            if mask is None or mask.all():
-                for d, x in zip(out, value, strict=True):  # iterating beats indexing element by element
+            elif isinstance(value, np.ndarray):  # (lists: far cheaper to walk than numpy scalars at small N)
+                value = value.tolist() if value.ndim == 1 else list(value)
+            flags = None if mask is None else np.asarray(mask).tolist()
+            if flags is None or all(flags):
+                for d, x in zip(out, value, strict=True):
                     d[key] = x
             else:
-                for i in np.flatnonzero(mask).tolist():
-                    out[i][key] = value[i]
+                for i, (d, x) in enumerate(zip(out, value, strict=True)):
+                    if flags[i]:
+                        d[key] = x
         return out
 
     # ------------------------------------------------------------------ VecEnv API

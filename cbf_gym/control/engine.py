@@ -32,7 +32,7 @@ from cbf_gym.control.horizon_layer import HorizonLayer
 from cbf_gym.control.kernel_consts import filter_consts
 from cbf_gym.params import Params
 
-__all__ = ["FALLBACK_CODES", "FALLBACK_NAMES", "EngineResult", "FilterEngine", "OneWorld", "one_world"]
+__all__ = ["FALLBACK_CODES", "FALLBACK_NAMES", "EngineResult", "FilterEngine", "OneWorld", "WorldsView", "one_world"]
 
 FALLBACK_CODES = {"fallback": 0, "brake": 1, "none": 2}  # what an infeasible world executes
 FALLBACK_NAMES = np.array(["", "maximin", "brake"])  # the info's name of each EngineResult.fallback code
@@ -76,6 +76,24 @@ class OneWorld:
             if wmask is None:
                 wmask = _MASKS[w] = _frozen_ones(w)
             self.wall_mask = wmask
+
+
+class WorldsView:
+    """N worlds as :meth:`FilterEngine.step` reads them: read-only views of an env's live arrays, no copies.
+
+    A vector env's :meth:`~cbf_gym.envs.vector.UnicycleNavVectorEnv.engine_view` (the fields of a
+    :class:`~cbf_gym.SafetyBatch` that the engine reads, without the batch's copies); valid until the env's next step.
+    """
+
+    __slots__ = ("obstacle_boxes", "obstacle_mask", "obstacle_positions", "obstacle_radii", "obstacle_rebound",
+                 "obstacle_speeds", "obstacle_velocities", "robot", "wall_mask", "wall_normals", "wall_offsets")
+
+    def __init__(self, robot: F64, positions: F64, velocities: F64, radii: F64, mask: B, normals: F64, offsets: F64,
+                 wall_mask: B, speeds: F64, boxes: F64, rebound: NDArray[np.int8]) -> None:
+        self.robot, self.obstacle_positions, self.obstacle_velocities = robot, positions, velocities
+        self.obstacle_radii, self.obstacle_mask = radii, mask
+        self.wall_normals, self.wall_offsets, self.wall_mask = normals, offsets, wall_mask
+        self.obstacle_speeds, self.obstacle_boxes, self.obstacle_rebound = speeds, boxes, rebound
 
 
 _MASKS: dict[int, NDArray[np.bool_]] = {}  # all-true (1, k) masks, shared and never written

@@ -15,6 +15,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
+from cbf_gym.control.engine import WorldsView
 from cbf_gym.core.certificates import Walls
 from cbf_gym.core.inputs import clipped_actions
 from cbf_gym.envs.render_host import RenderHost
@@ -123,6 +124,7 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
         arena = self.source.arena
         self._box = None if arena is None else tuple(float(a) for a in arena)
         self._walls = None if arena is None else Walls.box(*arena)
+        self._wall_views: tuple[NDArray[Any], ...] | None = None  # engine_view's walls, built once per N
         m = len(self.source.fixed.obstacles) if self.source.fixed is not None else self.source.config.n_obstacles  # type: ignore[union-attr]
         self._motion = BatchedMotion(n, m, self._dt)
         fixed = self.source.fixed
@@ -345,6 +347,27 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
             wall_normals=_frozen(normals), wall_offsets=_frozen(offsets), wall_mask=_frozen(wmask),
             v_max=self._v_max, omega_max=self._w_max, dt=self._dt,
             obstacle_speeds=speeds, obstacle_boxes=boxes, obstacle_rebound=rebound)
+
+    def engine_view(self) -> WorldsView:
+        """The N worlds as the filter engine reads them: read-only views of the live arrays, without copies.
+
+        The numbers of :meth:`safety_batch` for the filter's hot path (``VectorSafetyFilter``); valid until the
+        next step or reset.
+        """
+        if not self._ready:
+            raise gym.error.ResetNeeded("call reset() before using the environment")
+        m, n = self._motion, self.num_envs
+        walls = self._wall_views
+        if walls is None or walls[0].shape[0] != n:
+            if self._walls is None:
+                walls = (np.zeros((n, 0, 2)), np.zeros((n, 0)), np.zeros((n, 0), dtype=bool))
+            else:
+                walls = (np.broadcast_to(self._walls.normals, (n, 4, 2)).copy(),
+                         np.broadcast_to(self._walls.offsets, (n, 4)).copy(), np.ones((n, 4), dtype=bool))
+            walls = self._wall_views = tuple(_frozen(w) for w in walls)
+        return WorldsView(_frozen(self.pose.view()), _frozen(m.z.view(np.float64).reshape(n, m.m, 2)),
+                          _frozen(m.vz.view(np.float64).reshape(n, m.m, 2)), _frozen(m.radii.view()),
+                          _frozen(m.mask.view()), *walls, *self._hints.views())
 
     def safety_state(self, i: int) -> SafetyState:
         """World ``i``'s snapshot as a single :class:`~cbf_gym.safety_state.SafetyState`."""

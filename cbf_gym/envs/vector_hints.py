@@ -121,6 +121,13 @@ class MotionHintRows:
             self.boxes.reshape(-1, 4)[dest] = hints[1]
             self.rebound.reshape(-1)[dest] = hints[2]
 
+    def views(self) -> Hint:
+        """Read-only views ``(speeds, boxes, rebound)`` of the live hints (valid until the next reset)."""
+        out = (self.speeds.view(), self.boxes.view(), self.rebound.view())
+        for arr in out:
+            arr.setflags(write=False)
+        return out
+
     def frozen_copies(self) -> Hint:
         """Read-only copies ``(speeds, boxes, rebound)``."""
         out = (self.speeds.copy(), self.boxes.copy(), self.rebound.copy())

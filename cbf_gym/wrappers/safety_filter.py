@@ -188,6 +188,7 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
                                                sampled_data=self.sampled_data, on_infeasible=on_infeasible,
                                                predictor=predictor)
         self._u_max = np.array([self.params.robot.v_max, self.params.robot.omega_max])
+        self._box = (float(self.params.robot.v_max), float(self.params.robot.omega_max))  # [m/s], [rad/s]
         self._lean = (not self.qp_path and (self.layer is None or self.layer.predictors is None)
                       and callable(getattr(env.unwrapped, "engine_view", None)))
         self.solve_stats = SolveTimeStats()
@@ -239,7 +240,8 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
             InfeasibleQPError: When the QP fails and ``on_infeasible="raise"``.
         """
         a0, a1 = clipped_action(action)
-        proposed = np.array([[a0 * self._u_max[0], a1 * self._u_max[1]]])
+        vmax, wmax = self._box
+        proposed = np.array([[a0 * vmax, a1 * wmax]])
         base = self.env.unwrapped
         if self._lean:  # the env hands the engine views of its arrays (no SafetyState is built)
             world, given, states, slack, qp_time = base.engine_view(), None, None, 0.0, 0.0
@@ -260,7 +262,8 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         if self.layer is not None:
             plan, plan_clearance = PLAN_KINDS[res.kind[0]], float(res.clearance[0])
         p = proposed[0]
-        correction = math.hypot(executed[0] - p[0], executed[1] - p[1])
+        ux, uw = executed.tolist()  # Python floats: numpy scalar arithmetic costs more than the math
+        correction = math.hypot(ux - a0 * vmax, uw - a1 * wmax)
         active = () if res.shortcut[0] else tuple(np.flatnonzero(res.active[0]).tolist())
         info = {
             "filter_proposed": p,
@@ -276,7 +279,7 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
             "filter_plan": plan,
             "filter_plan_clearance": plan_clearance,
         }
-        return executed / self._u_max, info
+        return np.array((ux / vmax, uw / wmax)), info
 
     def plan_path(self) -> NDArray[np.float64] | None:
         """Robot-centre points (x [m], y [m]) of the plan the last step started, shape (S + 1, 2).

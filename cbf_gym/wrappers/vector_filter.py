@@ -44,6 +44,7 @@ STEP_KEYS = ("filter_proposed", "filter_executed", "filter_correction", "filter_
 
 
 _PLAN_NAMES = np.array(PLAN_KINDS, dtype="<U8")
+_STATUS = np.array(["infeasible", "solved"])  # indexed by the QP's ok
 
 
 def _frozen(a: NDArray[Any]) -> NDArray[Any]:
@@ -156,6 +157,11 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         # the CLF row runs on CLFCBFQP per world (daqp), whose answers the engine takes for the same rows
         self.clf = [CLFCBFQP(self.params, barrier=barrier, clf=True, margin=margin, shortcut=True,
                              sampled_data=sampled_data) for _ in range(n)] if clf else None
+        # the native env hands the engine read-only views of its arrays (no SafetyBatch copies) unless a path needs
+        # the batch itself (the CLF row's per-world QPs, a user predictor's states)
+        view = getattr(base_env, "engine_view", None)
+        self._view = view if callable(view) and not clf and (self.layer is None or
+                                                                   self.layer.predictors is None) else None
         self._u_max = np.array([self.params.robot.v_max, self.params.robot.omega_max])
         mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self._mode = mode if isinstance(mode, AutoresetMode) else AutoresetMode(mode)
@@ -169,9 +175,11 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
 
     # ------------------------------------------------------------------ episode bookkeeping
     def _reset_episodes(self, rows: NDArray[np.bool_]) -> None:
+        if not rows.any():
+            return
         for arr in (self._steps, self._interventions, self._infeasible, self._unverified, self._correction_sum):
             arr[rows] = 0
-        if self.layer is not None and rows.any():
+        if self.layer is not None:
             self.layer.reset(rows)
         if self.clf is not None:
             for i in np.flatnonzero(rows).tolist():
@@ -227,13 +235,16 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         """
         proposed = self._proposals(actions)
         t0 = time.perf_counter()
-        batch = self._read()
         live = ~self._autoreset
         given, delta = None, None
-        if self.clf is not None:
-            given, delta = self._solve_clf(batch, proposed)
-        res = self.engine.step(batch, proposed, live=live, given=given,
-                               states=None if self.layer is None else (lambda i: self._state(batch, i)))
+        if self._view is not None:
+            res = self.engine.step(self._view(), proposed, live=live)
+        else:
+            batch = self._read()
+            if self.clf is not None:
+                given, delta = self._solve_clf(batch, proposed)
+            res = self.engine.step(batch, proposed, live=live, given=given,
+                                   states=None if self.layer is None else (lambda i: self._state(batch, i)))
         self.solve_stats.add(time.perf_counter() - t0)
         if self.on_infeasible == "raise" and (~res.ok & live).any():
             bad = np.flatnonzero(~res.ok & live).tolist()
@@ -247,10 +258,11 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         else:
             plan, clearance = np.full(n, "none", dtype="<U8"), np.full(n, np.nan)
         correction = np.hypot(executed[:, 0] - proposed[:, 0], executed[:, 1] - proposed[:, 1])
-        with np.errstate(invalid="ignore"):
-            slack = np.where(res.ok, 0.0 if delta is None else delta, np.nan)
+        slack = np.zeros(n) if delta is None else delta.copy()
+        slack[~res.ok] = np.nan
         active = res.active.copy()
-        active[res.shortcut] = False
+        if res.shortcut.any():
+            active[res.shortcut] = False
         info = {
             "filter_proposed": proposed,
             "filter_executed": executed,
@@ -259,7 +271,7 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             "filter_slack": slack,
             "filter_min_h": res.min_h.copy(),
             "filter_active": active,
-            "filter_status": np.where(res.ok, "solved", "infeasible"),
+            "filter_status": _STATUS[res.ok.view(np.int8)],
             "filter_feasible": res.ok.copy(),
             "filter_fallback": FALLBACK_NAMES[res.fallback],
             "filter_plan": plan,

@@ -400,3 +400,21 @@ def test_motion_hint_rows_pad_and_grow() -> None:
     rows.set_rows(np.array([1]), [3], (speeds, boxes, rebound), m=3)  # a full row: no padding
     np.testing.assert_array_equal(rows.speeds[1], speeds)
     assert not any(a.flags.writeable for a in rows.frozen_copies())
+
+
+def test_engine_view_holds_the_batch_numbers_read_only_and_live() -> None:
+    """The filter's hot path reads views, not the batch's copies: the same numbers, read-only, current after a step."""
+    env = UnicycleNavVectorEnv(num_envs=3, level=2)
+    with pytest.raises(gym.error.ResetNeeded):
+        env.engine_view()
+    env.reset(seed=5)
+    for _ in range(2):
+        view, batch = env.engine_view(), env.safety_batch()
+        for name in ("robot", "obstacle_positions", "obstacle_velocities", "obstacle_radii", "obstacle_mask",
+                     "wall_normals", "wall_offsets", "wall_mask", "obstacle_speeds", "obstacle_boxes",
+                     "obstacle_rebound"):
+            got, want = getattr(view, name), getattr(batch, name)
+            np.testing.assert_array_equal(got, want, err_msg=name)
+            assert got.dtype == want.dtype and not got.flags.writeable, name
+        env.step(np.full((3, 2), 0.5, dtype=np.float32))
+    np.testing.assert_array_equal(view.robot, env.safety_batch().robot)  # a view taken before: it moved along
