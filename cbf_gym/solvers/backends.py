@@ -16,12 +16,11 @@ downgraded to :attr:`SolveStatus.INACCURATE`.
 
 from __future__ import annotations
 
+import importlib
 import time
+from typing import Any
 
-import daqp
 import numpy as np
-import osqp
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from cbf_gym.core.qp import QPProblem
@@ -48,6 +47,16 @@ _DAQP_STATUS = {
     -3: SolveStatus.FAILED,  # unbounded
     -4: SolveStatus.MAX_ITER,  # iteration limit
 }
+
+
+def _osqp() -> Any:
+    """The ``osqp`` module, imported on first use (with scipy it adds ~15 MB to ``import cbf_gym``)."""
+    return importlib.import_module("osqp")
+
+
+def _sparse() -> Any:
+    """``scipy.sparse``, imported on first use."""
+    return importlib.import_module("scipy.sparse")
 
 
 class DAQPSolver:
@@ -93,7 +102,8 @@ class DAQPSolver:
         lo[3:] = l.take(rows)
         hi[3:] = u.take(rows)
         sense = self._sense(size, lo[:2] == hi[:2])
-        z, fval, flag, info = daqp.solve(problem.P, problem.q, G, hi, lo, sense, iter_limit=self.params.max_iter,
+        z, fval, flag, info = importlib.import_module("daqp").solve(  # imported on use: import cbf_gym stays light
+           problem.P, problem.q, G, hi, lo, sense, iter_limit=self.params.max_iter,
                                          primal_tol=self._primal_tol)
         status = _DAQP_STATUS.get(int(flag), SolveStatus.FAILED)
         elapsed = time.perf_counter() - t0
@@ -215,13 +225,14 @@ class OSQPSolver:
         self._key = None
 
     def _setup(self, problem: QPProblem) -> None:
+        sp = _sparse()
         rows, cols = problem.layout.csc_index()
         self._index = (rows, cols)
         m = problem.layout.n_rows
         A = sp.csc_matrix((np.ones(rows.shape[0]), (rows, cols)), shape=(m, 3))
         A.data[:] = problem.A[rows, cols]
         Pu = sp.csc_matrix(np.triu(problem.P))  # P is fixed per assembler: never updated
-        solver = osqp.OSQP()
+        solver = _osqp().OSQP()
         p = self.params
         solver.setup(
             Pu, problem.q.copy(), A, problem.l.copy(), problem.u.copy(),
@@ -244,7 +255,7 @@ class OSQPSolver:
                 q=problem.q, Ax=problem.A[rows, cols], l=problem.l, u=problem.u
             )
         res = self._solver.solve(raise_error=False)  # type: ignore[attr-defined]
-        S = osqp.SolverStatus
+        S = _osqp().SolverStatus
         raw = res.info.status_val
         if raw == S.OSQP_SOLVED:
             status = SolveStatus.SOLVED
