@@ -32,14 +32,108 @@ def _feasible(wa0: F64, wa1: F64, wb: F64, cnt: int, px: float, py: float, tol: 
     return True
 
 
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _solve2(a_hat: F64, b_hat: F64, used: B, nr: int, lo0: float, hi0: float, lo1: float, hi1: float, li00: float,
+            li10: float, li11: float, q0: float, q1: float, xa0: float, xa1: float, xb: float, extra: bool,
+            tol: float, tiny: float, wa0: F64, wa1: F64, wb: F64) -> tuple[bool, float, float]:
+    """The exact minimiser of ½uᵀMu + qᵀu over the used rows ``â·u ≥ b̂``, the box and an ``extra`` row.
+
+    M = LLᵀ is given by L⁻¹ = [[li00, 0], [li10, li11]]; in w = Lᵀu the problem is the projection of
+    w₀ = −L⁻¹q onto the rows (L⁻¹a)·w ≥ b, found by active-set enumeration (w₀; each single row; each pair of
+    rows; within a phase the nearest KKT point, first in enumeration order on ties). ``wa0``/``wa1``/``wb`` are
+    scratch of at least ``nr + 5`` rows.
+
+    Returns:
+        ``(found, v, ω)``: whether the rows admit a point, and u = L⁻ᵀw clipped to the box.
+    """
+    x0 = -q0 * li00
+    y0 = -(q0 * li10 + q1 * li11)
+    cnt = 0
+    empty = False
+    for j in range(nr + 5):
+        if j < nr:
+            if not used[j]:
+                continue
+            ra, rb, rr = a_hat[j, 0], a_hat[j, 1], b_hat[j]
+        elif j == nr:
+            ra, rb, rr = 1.0, 0.0, lo0
+        elif j == nr + 1:
+            ra, rb, rr = -1.0, 0.0, -hi0
+        elif j == nr + 2:
+            ra, rb, rr = 0.0, 1.0, lo1
+        elif j == nr + 3:
+            ra, rb, rr = 0.0, -1.0, -hi1
+        else:
+            if not extra:
+                continue
+            ra, rb, rr = xa0, xa1, xb
+        ta = ra * li00
+        tb = ra * li10 + rb * li11
+        nrm = math.sqrt(ta * ta + tb * tb)
+        if nrm > tiny:
+            wa0[cnt] = ta * (1.0 / nrm)
+            wa1[cnt] = tb * (1.0 / nrm)
+            wb[cnt] = rr * (1.0 / nrm)
+            cnt += 1
+        elif rr > tol:
+            empty = True
+    found = False
+    bx, by = math.nan, math.nan
+    if not empty:
+        if _feasible(wa0, wa1, wb, cnt, x0, y0, tol):
+            bx, by, found = x0, y0, True
+        else:  # phase 1: one active row
+            best = math.inf
+            for i in range(cnt):
+                lam = wb[i] - (wa0[i] * x0 + wa1[i] * y0)
+                if not lam >= -tol:
+                    continue
+                px = x0 + lam * wa0[i]
+                py = y0 + lam * wa1[i]
+                if _feasible(wa0, wa1, wb, cnt, px, py, tol):
+                    dx, dy = px - x0, py - y0
+                    d2 = dx * dx + dy * dy
+                    if d2 < best:
+                        best, bx, by, found = d2, px, py, True
+            if not found:  # phase 2: vertices of two rows
+                for i in range(cnt):
+                    r1 = wb[i] - (wa0[i] * x0 + wa1[i] * y0)
+                    for t2 in range(i + 1, cnt):
+                        g = wa0[i] * wa0[t2] + wa1[i] * wa1[t2]
+                        gdet = 1.0 - g * g
+                        if not gdet > tiny:
+                            continue
+                        r2 = wb[t2] - (wa0[t2] * x0 + wa1[t2] * y0)
+                        l1 = (r1 - g * r2) / gdet
+                        l2 = (r2 - g * r1) / gdet
+                        if not (l1 >= -tol and l2 >= -tol):
+                            continue
+                        det = wa0[i] * wa1[t2] - wa1[i] * wa0[t2]
+                        px = (wb[i] * wa1[t2] - wb[t2] * wa1[i]) / det
+                        py = (wa0[i] * wb[t2] - wa0[t2] * wb[i]) / det
+                        if _feasible(wa0, wa1, wb, cnt, px, py, tol):
+                            dx, dy = px - x0, py - y0
+                            d2 = dx * dx + dy * dy
+                            if d2 < best:
+                                best, bx, by, found = d2, px, py, True
+    if not found:
+        return False, math.nan, math.nan
+    ux = bx * li00 + by * li10  # u = L⁻ᵀ w
+    uy = by * li11
+    return True, min(max(ux, lo0), hi0), min(max(uy, lo1), hi1)
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
-def onestep_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, obstacle_mask: B, wall_normals: F64,
-                   wall_offsets: F64, wall_mask: B, u_ref: F64, live: B, given: bool, given_u: F64, given_ok: B,
-                   consts: NDArray[np.void], on_infeasible: int, u: F64, ok: B, shortcut: B, active: B, min_h: F64,
-                   a_hat: F64, b_hat: F64, used: B, fallback: NDArray[np.int64], bad: NDArray[np.int64]) -> int:
+def onestep_kernel(robot: F64, goal: F64, positions: F64, velocities: F64, radii: F64, obstacle_mask: B,
+                   wall_normals: F64, wall_offsets: F64, wall_mask: B, u_ref: F64, live: B, given: bool, given_u: F64,
+                   given_ok: B, consts: NDArray[np.void], on_infeasible: int, u: F64, ok: B, shortcut: B, active: B,
+                   min_h: F64, a_hat: F64, b_hat: F64, used: B, delta: F64, fallback: NDArray[np.int64],
+                   bad: NDArray[np.int64]) -> int:
     """The one-step filter of N worlds in place: rows, exact QP (or the ``given`` answers), braking where asked.
 
-    Inputs as :func:`filter_kernel`; ``consts`` a :data:`~cbf_gym.control.kernel_consts.FILTER_CONSTS` record;
+    Inputs as :func:`filter_kernel` (``goal`` (N, 3) is read with the CLF row only); ``consts`` a
+    :data:`~cbf_gym.control.kernel_consts.FILTER_CONSTS` record, whose ``clf`` adds the paper's relaxed CLF row and
+    ½uᵀHu (its slack δ written into ``delta``, 0 without it, NaN where infeasible);
     ``given``: take ``given_u``/``given_ok`` (another back end's answers to the *same* rows: the CLF row, daqp,
     OSQP) instead of this exact QP; ``on_infeasible`` 0 (the caller falls back), 1 (brake) or 2 (the caller
     raises; a world being reset (``live`` False) gets any input). Outputs are written into ``u`` … ``used``;
@@ -55,6 +149,9 @@ def onestep_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, obst
     tgrad, smargin, atol = kc.tiny_gradient, kc.shortcut_margin, kc.active_tol
     q00, q01, q10, q11 = kc.q00, kc.q01, kc.q10, kc.q11
     li00, li10, li11 = kc.li00, kc.li10, kc.li11  # L⁻¹ = [[li00, 0], [li10, li11]] of P = 2Q = LLᵀ
+    clf, gamma, pw = kc.clf, kc.gamma, kc.slack_weight
+    h00, h01, h11 = kc.h00, kc.h01, kc.h11
+    p00, p01, p02, p11, p12, p22 = kc.p00, kc.p01, kc.p02, kc.p11, kc.p12, kc.p22
     n, m = radii.shape
     nw = wall_offsets.shape[1]
     nr = m + nw
@@ -62,12 +159,10 @@ def onestep_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, obst
     lo0, hi0, lo1, hi1 = -vmax, vmax, -wmax, wmax
     mid0, mid1 = 0.5 * (lo0 + hi0), 0.5 * (lo1 + hi1)
     half0, half1 = 0.5 * (hi0 - lo0), 0.5 * (hi1 - lo1)
-    # per-world scratch: the QP's rows in w = Lᵀu (barrier rows, then the box), normalised
-    nq = nr + 4
-    wa0 = np.empty(nq)
-    wa1 = np.empty(nq)
-    wb = np.empty(nq)
-    idx = np.empty(nq, dtype=np.int64)
+    # per-world scratch: the QP's rows in w = Lᵀu (barrier rows, the box, the CLF's), normalised
+    wa0 = np.empty(nr + 5)
+    wa1 = np.empty(nr + 5)
+    wb = np.empty(nr + 5)
     for e in range(n):
         th = robot[e, 2]
         c = math.cos(th)
@@ -77,7 +172,7 @@ def onestep_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, obst
         ls, lc = -lk * s, lk * c
         hmin = math.inf
         v0, w0 = u_ref[e, 0], u_ref[e, 1]
-        safe_ok = lo0 <= v0 <= hi0 and lo1 <= w0 <= hi1
+        safe_ok = not clf and lo0 <= v0 <= hi0 and lo1 <= w0 <= hi1  # the CLF objective is not the proposal's
         for j in range(nr):
             if j < m:
                 safe = radii[e, j] + rad
@@ -120,88 +215,50 @@ def onestep_kernel(robot: F64, positions: F64, velocities: F64, radii: F64, obst
                     safe_ok = False
         min_h[e] = hmin
         shortcut[e] = safe_ok
+        delta[e] = 0.0
         if safe_ok:
             u[e, 0], u[e, 1] = v0, w0
             ok[e] = True
             continue
-        # the QP as a projection of p0 = −L⁻¹q (q = −2Q u_ref) onto the rows (L⁻¹a)·p ≥ b
-        q0 = -2.0 * v0 * q00 + -2.0 * w0 * q01  # q = −2 u_ref Qᵀ
+        q0 = -2.0 * v0 * q00 + -2.0 * w0 * q01  # q = −2 u_ref Qᵀ, the linear term of (u − u_ref)ᵀQ(u − u_ref)
         q1 = -2.0 * v0 * q10 + -2.0 * w0 * q11
-        x0 = -q0 * li00
-        y0 = -(q0 * li10 + q1 * li11)
-        cnt = 0
-        empty = False
-        for j in range(nq):
-            if j < nr:
-                if not used[e, j]:
-                    continue
-                ra, rb, rr = a_hat[e, j, 0], a_hat[e, j, 1], b_hat[e, j]
-            elif j == nr:
-                ra, rb, rr = 1.0, 0.0, lo0
-            elif j == nr + 1:
-                ra, rb, rr = -1.0, 0.0, -hi0
-            elif j == nr + 2:
-                ra, rb, rr = 0.0, 1.0, lo1
-            else:
-                ra, rb, rr = 0.0, -1.0, -hi1
-            ta = ra * li00
-            tb = ra * li10 + rb * li11
-            nrm = math.sqrt(ta * ta + tb * tb)
-            if nrm > tiny:
-                wa0[cnt] = ta * (1.0 / nrm)
-                wa1[cnt] = tb * (1.0 / nrm)
-                wb[cnt] = rr * (1.0 / nrm)
-                idx[cnt] = j
-                cnt += 1
-            elif rr > tol:
-                empty = True
-        found = False
-        bx, by = math.nan, math.nan
-        if not empty:
-            if _feasible(wa0, wa1, wb, cnt, x0, y0, tol):
-                bx, by, found = x0, y0, True
-            else:  # phase 1: one active row
-                best = math.inf
-                for i in range(cnt):
-                    lam = wb[i] - (wa0[i] * x0 + wa1[i] * y0)
-                    if not lam >= -tol:
-                        continue
-                    px = x0 + lam * wa0[i]
-                    py = y0 + lam * wa1[i]
-                    if _feasible(wa0, wa1, wb, cnt, px, py, tol):
-                        dx, dy = px - x0, py - y0
-                        d2 = dx * dx + dy * dy
-                        if d2 < best:
-                            best, bx, by, found = d2, px, py, True
-                if not found:  # phase 2: vertices of two rows
-                    for i in range(cnt):
-                        r1 = wb[i] - (wa0[i] * x0 + wa1[i] * y0)
-                        for t2 in range(i + 1, cnt):
-                            g = wa0[i] * wa0[t2] + wa1[i] * wa1[t2]
-                            gdet = 1.0 - g * g
-                            if not gdet > tiny:
-                                continue
-                            r2 = wb[t2] - (wa0[t2] * x0 + wa1[t2] * y0)
-                            l1 = (r1 - g * r2) / gdet
-                            l2 = (r2 - g * r1) / gdet
-                            if not (l1 >= -tol and l2 >= -tol):
-                                continue
-                            det = wa0[i] * wa1[t2] - wa1[i] * wa0[t2]
-                            px = (wb[i] * wa1[t2] - wb[t2] * wa1[i]) / det
-                            py = (wa0[i] * wb[t2] - wa0[t2] * wb[i]) / det
-                            if _feasible(wa0, wa1, wb, cnt, px, py, tol):
-                                dx, dy = px - x0, py - y0
-                                d2 = dx * dx + dy * dy
-                                if d2 < best:
-                                    best, bx, by, found = d2, px, py, True
+        if not clf:
+            found, ux, uy = _solve2(a_hat[e], b_hat[e], used[e], nr, lo0, hi0, lo1, hi1, li00, li10, li11, q0, q1,
+                                    0.0, 0.0, 0.0, False, tol, tiny, wa0, wa1, wb)
+        else:
+            # the CLF row δ ≥ g(u) = L_gV·u + γV with δ free: δ* = max(g(u), 0), so the QP is the smaller of two
+            # exact 2-variable ones: with p·g(u)² in the objective (the answer if g ≥ 0 there), else with g(u) ≤ 0
+            # as a row and δ = 0 (convex and C¹ in u: whichever KKT point is consistent is the optimum)
+            ex, ey = robot[e, 0] - goal[e, 0], robot[e, 1] - goal[e, 1]
+            et = (th - goal[e, 2] + math.pi) % (2.0 * math.pi) - math.pi
+            pe0 = p00 * ex + p01 * ey + p02 * et
+            pe1 = p01 * ex + p11 * ey + p12 * et
+            pe2 = p02 * ex + p12 * ey + p22 * et
+            lgv0, lgv1 = 2.0 * (pe0 * c + pe1 * s), 2.0 * pe2
+            gv = gamma * (ex * pe0 + ey * pe1 + et * pe2)  # L_fV = 0 (no drift) + γV
+            m00, m01, m11 = h00 + 2.0 * q00, h01 + q01 + q10, h11 + 2.0 * q11  # Hessian of ½uᵀHu + (u − u_ref)ᵀQ(…)
+            b00, b01, b11 = m00 + 2.0 * pw * lgv0 * lgv0, m01 + 2.0 * pw * lgv0 * lgv1, m11 + 2.0 * pw * lgv1 * lgv1
+            l11 = math.sqrt(b00)
+            l21 = b01 / l11
+            l22 = math.sqrt(b11 - l21 * l21)
+            found, ux, uy = _solve2(a_hat[e], b_hat[e], used[e], nr, lo0, hi0, lo1, hi1, 1.0 / l11,
+                                    -l21 / (l11 * l22), 1.0 / l22, q0 + 2.0 * pw * gv * lgv0,
+                                    q1 + 2.0 * pw * gv * lgv1, 0.0, 0.0, 0.0, False, tol, tiny, wa0, wa1, wb)
+            g = lgv0 * ux + lgv1 * uy + gv
+            if found and g < 0.0:  # the CLF holds with δ = 0 nearby: the optimum keeps g ≤ 0
+                l11 = math.sqrt(m00)
+                l21 = m01 / l11
+                l22 = math.sqrt(m11 - l21 * l21)
+                found, ux, uy = _solve2(a_hat[e], b_hat[e], used[e], nr, lo0, hi0, lo1, hi1, 1.0 / l11,
+                                        -l21 / (l11 * l22), 1.0 / l22, q0, q1, -lgv0, -lgv1, gv, True, tol, tiny,
+                                        wa0, wa1, wb)
+                g = 0.0
+            delta[e] = max(g, 0.0)
         ok[e] = found
         if not found:
             u[e, 0], u[e, 1] = math.nan, math.nan
+            delta[e] = math.nan
             continue
-        ux = bx * li00 + by * li10  # u = L⁻ᵀ p
-        uy = by * li11
-        ux = min(max(ux, lo0), hi0)
-        uy = min(max(uy, lo1), hi1)
         u[e, 0], u[e, 1] = ux, uy
         for j in range(nr):
             if used[e, j] and a_hat[e, j, 0] * ux + a_hat[e, j, 1] * uy - b_hat[e, j] <= atol:
@@ -273,8 +330,9 @@ def filter_kernel(batch: object, u_ref: NDArray[np.float64],
     a_hat = np.empty((n, nr, 2))
     b_hat = np.empty((n, nr))
     used = np.empty((n, nr), dtype=np.bool_)
-    onestep_kernel(_f64(batch.robot), _f64(batch.obstacle_positions), _f64(batch.obstacle_velocities), radii,
-                   _bool(batch.obstacle_mask), _f64(batch.wall_normals), offsets, _bool(batch.wall_mask), u_ref,
-                   np.ones(n, dtype=np.bool_), False, u, ok, consts, 0, u, ok, shortcut, active, min_h, a_hat, b_hat,
-                   used, np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64))
+    onestep_kernel(_f64(batch.robot), _f64(batch.goal), _f64(batch.obstacle_positions),
+                   _f64(batch.obstacle_velocities), radii, _bool(batch.obstacle_mask), _f64(batch.wall_normals),
+                   offsets, _bool(batch.wall_mask), u_ref, np.ones(n, dtype=np.bool_), False, u, ok, consts, 0, u,
+                   ok, shortcut, active, min_h, a_hat, b_hat, used, np.empty(n), np.empty(n, dtype=np.int64),
+                   np.empty(n, dtype=np.int64))
     return u, ok, shortcut, active, min_h, a_hat, b_hat, used

@@ -41,6 +41,8 @@ B = NDArray[np.bool_]
 
 
 _NO_WALLS = (np.zeros((1, 0, 2)), np.zeros((1, 0)), np.zeros((1, 0), dtype=np.bool_))
+_NO_GOAL = np.zeros((1, 3))  # read only with the CLF row, which needs a goal
+_NO_GOAL.setflags(write=False)
 
 
 class OneWorld:
@@ -50,13 +52,16 @@ class OneWorld:
     (:meth:`from_arrays`); the engine only reads it.
     """
 
-    __slots__ = ("obstacle_boxes", "obstacle_mask", "obstacle_positions", "obstacle_radii", "obstacle_rebound",
-                 "obstacle_speeds", "obstacle_velocities", "robot", "wall_mask", "wall_normals", "wall_offsets")
+    __slots__ = ("goal", "obstacle_boxes", "obstacle_mask", "obstacle_positions", "obstacle_radii",
+                 "obstacle_rebound", "obstacle_speeds", "obstacle_velocities", "robot", "wall_mask", "wall_normals",
+                 "wall_offsets")
 
     def __init__(self, robot: F64, positions: F64, velocities: F64, radii: F64, walls: Any,
-                 speeds: F64 | None = None, boxes: F64 | None = None, rebound: NDArray[np.int8] | None = None) -> None:
+                 speeds: F64 | None = None, boxes: F64 | None = None, rebound: NDArray[np.int8] | None = None,
+                 goal: F64 | None = None) -> None:
         m = radii.shape[0]
         self.robot = robot[None]
+        self.goal = _NO_GOAL if goal is None else goal[None]
         self.obstacle_positions = positions[None]
         self.obstacle_velocities = velocities[None]
         self.obstacle_radii = radii[None]
@@ -85,12 +90,13 @@ class WorldsView:
     :class:`~cbf_gym.SafetyBatch` that the engine reads, without the batch's copies); valid until the env's next step.
     """
 
-    __slots__ = ("obstacle_boxes", "obstacle_mask", "obstacle_positions", "obstacle_radii", "obstacle_rebound",
-                 "obstacle_speeds", "obstacle_velocities", "robot", "wall_mask", "wall_normals", "wall_offsets")
+    __slots__ = ("goal", "obstacle_boxes", "obstacle_mask", "obstacle_positions", "obstacle_radii",
+                 "obstacle_rebound", "obstacle_speeds", "obstacle_velocities", "robot", "wall_mask", "wall_normals",
+                 "wall_offsets")
 
-    def __init__(self, robot: F64, positions: F64, velocities: F64, radii: F64, mask: B, normals: F64, offsets: F64,
-                 wall_mask: B, speeds: F64, boxes: F64, rebound: NDArray[np.int8]) -> None:
-        self.robot, self.obstacle_positions, self.obstacle_velocities = robot, positions, velocities
+    def __init__(self, robot: F64, goal: F64, positions: F64, velocities: F64, radii: F64, mask: B, normals: F64,
+                 offsets: F64, wall_mask: B, speeds: F64, boxes: F64, rebound: NDArray[np.int8]) -> None:
+        self.robot, self.goal, self.obstacle_positions, self.obstacle_velocities = robot, goal, positions, velocities
         self.obstacle_radii, self.obstacle_mask = radii, mask
         self.wall_normals, self.wall_offsets, self.wall_mask = normals, offsets, wall_mask
         self.obstacle_speeds, self.obstacle_boxes, self.obstacle_rebound = speeds, boxes, rebound
@@ -114,7 +120,7 @@ def one_world(s: Any) -> OneWorld:
     """A :class:`~cbf_gym.SafetyState` seen as a one-world batch (the fields the engine reads), without copies."""
     return OneWorld(s.robot, s.obstacle_positions, s.obstacle_velocities, s.obstacle_radii, s.walls,
                     getattr(s, "obstacle_speeds", None), getattr(s, "obstacle_boxes", None),
-                    getattr(s, "obstacle_rebound", None))
+                    getattr(s, "obstacle_rebound", None), s.goal)
 
 
 @dataclass
@@ -129,6 +135,7 @@ class EngineResult:
         active: Active barrier rows (N, M + W), obstacles then walls.
         min_h: Smallest real barrier value (N,) [m² obstacles, m walls].
         fallback: 0 none, 1 maximin, 2 brake (N,).
+        delta: The CLF row's slack δ (N,) (0 without the row; NaN where the QP is infeasible).
         kind: Plan kinds as indices into :data:`~cbf_gym.control.horizon_kernels.PLAN_KINDS` (N,).
         clearance: Predicted clearance of the executed plan (N,) [m] (NaN without a layer).
         a_hat: The normalised barrier rows (N, M + W, 2).
@@ -142,6 +149,7 @@ class EngineResult:
     active: B
     min_h: F64
     fallback: NDArray[np.int64]
+    delta: F64
     kind: NDArray[np.int8]
     clearance: F64
     a_hat: F64
@@ -158,11 +166,13 @@ class FilterEngine:
         margin: Extra clearance on every safe radius [m].
         sampled_data: Tighten every row for the held control.
         on_infeasible: ``"fallback"``, ``"brake"`` or ``"none"`` (NaN-free: the caller raises on ``ok`` False).
+        clf: Add the paper's relaxed CLF row and ½uᵀHu (solved exactly in the kernel; the batch must carry goals).
         layer: The horizon layer (its plans are the engine's state), or ``None`` for the one-step filter.
     """
 
     def __init__(self, params: Params, n_worlds: int, *, barrier: str = "rear_axle", margin: float = 0.0,
-                 sampled_data: bool = True, on_infeasible: str = "fallback", layer: HorizonLayer | None = None) -> None:
+                 sampled_data: bool = True, on_infeasible: str = "fallback", layer: HorizonLayer | None = None,
+                 clf: bool = False) -> None:
         if barrier not in ("rear_axle", "traditional"):
             raise ValueError(f"barrier must be 'rear_axle' or 'traditional', got {barrier!r}")
         if not math.isfinite(margin) or margin < 0:
@@ -171,7 +181,8 @@ class FilterEngine:
             raise ValueError(f"on_infeasible must be one of {tuple(FALLBACK_CODES)}, got {on_infeasible!r}")
         self.params, self.n, self.layer = params, int(n_worlds), layer
         lookahead = params.robot.lookahead if barrier == "rear_axle" else 0.0
-        self.consts = filter_consts(params, lookahead, float(margin), bool(sampled_data))
+        self.consts = filter_consts(params, lookahead, float(margin), bool(sampled_data), bool(clf))
+        self.clf = bool(clf)
         self.on_infeasible = FALLBACK_CODES[on_infeasible]
         self._shape: tuple[int, int] | None = None
         self._no_given = (np.zeros((self.n, 2)), np.zeros(self.n, dtype=np.bool_))
@@ -187,7 +198,7 @@ class FilterEngine:
         self._ok, self._shortcut = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
         self._active, self._used = np.empty((n, nr), dtype=np.bool_), np.empty((n, nr), dtype=np.bool_)
         self._guard = np.empty((n, nr), dtype=np.bool_)
-        self._min_h, self._clear = np.empty(n), np.empty(n)
+        self._min_h, self._clear, self._delta = np.empty(n), np.empty(n), np.empty(n)
         self._a_hat, self._b_hat = np.empty((n, nr, 2)), np.empty((n, nr))
         self._fallback, self._kind = np.empty(n, dtype=np.int64), np.full(n, KIND_NONE, dtype=np.int8)
         self._clear.fill(math.nan)
@@ -196,10 +207,11 @@ class FilterEngine:
                        np.empty((n, m)))
         self._no_hints = (np.full((n, m), math.nan), np.full((n, m, 4), math.nan), np.zeros((n, m), dtype=np.int8))
         self.result = EngineResult(self._u, self._answer, self._ok, self._shortcut, self._active, self._min_h,
-                                   self._fallback, self._kind, self._clear, self._a_hat, self._b_hat)
+                                   self._fallback, self._delta, self._kind, self._clear, self._a_hat, self._b_hat)
         self._bad = np.empty(n, dtype=np.int64)
         self._onestep_tail = (self.consts, self.on_infeasible, self._u, self._ok, self._shortcut,
-                              self._active, self._min_h, self._a_hat, self._b_hat, self._used, self._fallback,
+                              self._active, self._min_h, self._a_hat, self._b_hat, self._used, self._delta,
+                              self._fallback,
                               self._bad)
         if layer is not None:
             layer.cache_ok[:] = False  # new buffers: nothing cached
@@ -247,8 +259,8 @@ class FilterEngine:
         omask, normals, wmask = batch.obstacle_mask, batch.wall_normals, batch.wall_mask
         # three compiled stages, each compiled on first use: the fallback only once a QP is infeasible, the layer
         # only for a filter that has one (a cold cache then compiles only what is used)
-        nbad = onestep_kernel(robot, positions, velocities, radii, omask, normals, offsets, wmask, proposed, live,
-                              given is not None, gu, gok, *self._onestep_tail)
+        nbad = onestep_kernel(robot, batch.goal, positions, velocities, radii, omask, normals, offsets, wmask,
+                              proposed, live, given is not None, gu, gok, *self._onestep_tail)
         if nbad and self.on_infeasible == FALLBACK_CODES["fallback"]:
             _maximin(self._bad[:nbad], self._a_hat, self._b_hat, omask, wmask, self.consts, self._u, self._fallback)
         if layer is not None and not (nbad and self.on_infeasible == FALLBACK_CODES["none"]):

@@ -42,6 +42,10 @@ FILTER_CONSTS = np.dtype([
     ("active_tol", _F), ("fallback_reg", _F),  # the tolerances of cbf_gym.params
     ("li00", _F), ("li10", _F), ("li11", _F),  # L⁻¹ = [[li00, 0], [li10, li11]] of P = 2Q = LLᵀ
     ("q00", _F), ("q01", _F), ("q10", _F), ("q11", _F),  # Q row-major
+    ("clf", np.bool_),  # the paper's relaxed CLF row and ½uᵀHu in the objective
+    ("gamma", _F), ("slack_weight", _F),  # γ [1/s] and p of the CLF row
+    ("h00", _F), ("h01", _F), ("h11", _F),  # H (symmetric)
+    ("p00", _F), ("p01", _F), ("p02", _F), ("p11", _F), ("p12", _F), ("p22", _F),  # the CLF's P (symmetric)
 ])
 """The one-step filter's record (:func:`cbf_gym.control.compiled_filter.onestep_kernel`, the maximin fallback)."""
 
@@ -79,8 +83,8 @@ def point_bounds(lookahead: float, v_max: float, omega_max: float) -> tuple[floa
     return speed, omega_max * speed
 
 
-def filter_consts(params: Params, lookahead: float, margin: float = 0.0,
-                  sampled_data: bool = True) -> NDArray[np.void]:
+def filter_consts(params: Params, lookahead: float, margin: float = 0.0, sampled_data: bool = True,
+                  clf: bool = False) -> NDArray[np.void]:
     """The one-step filter's constants (a :data:`FILTER_CONSTS` record).
 
     Args:
@@ -88,6 +92,7 @@ def filter_consts(params: Params, lookahead: float, margin: float = 0.0,
         lookahead: l of the barrier's point [m] (``params.robot.lookahead``, or 0 for the centre-point barrier).
         margin: Extra clearance on every safe radius [m].
         sampled_data: Tighten the rows for the held control.
+        clf: Add the paper's relaxed CLF row (weights P, H, p, γ of ``params.controller``).
 
     Returns:
         The record, read-only, shape (1,).
@@ -104,7 +109,9 @@ def filter_consts(params: Params, lookahead: float, margin: float = 0.0,
                    omega_max=r.omega_max, feas_tol=FEAS_TOL, tiny=TINY_PIVOT, redundant=REDUNDANT_MARGIN,
                    tiny_gradient=TINY_GRADIENT, shortcut_margin=SHORTCUT_MARGIN, active_tol=ACTIVE_TOL,
                    fallback_reg=FALLBACK_REG, li00=1.0 / l11, li10=-l21 / (l11 * l22), li11=1.0 / l22,
-                   q00=Q[0, 0], q01=Q[0, 1], q10=Q[1, 0], q11=Q[1, 1])
+                   q00=Q[0, 0], q01=Q[0, 1], q10=Q[1, 0], q11=Q[1, 1], clf=bool(clf), gamma=c.gamma,
+                   slack_weight=c.slack_weight, h00=c.H[0, 0], h01=c.H[0, 1], h11=c.H[1, 1], p00=c.P[0, 0],
+                   p01=c.P[0, 1], p02=c.P[0, 2], p11=c.P[1, 1], p12=c.P[1, 2], p22=c.P[2, 2])
 
 
 def layer_consts(params: Params, steps: int) -> NDArray[np.void]:

@@ -365,7 +365,8 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
                 walls = (np.broadcast_to(self._walls.normals, (n, 4, 2)).copy(),
                          np.broadcast_to(self._walls.offsets, (n, 4)).copy(), np.ones((n, 4), dtype=bool))
             walls = self._wall_views = tuple(_frozen(w) for w in walls)
-        return WorldsView(_frozen(self.pose.view()), _frozen(m.z.view(np.float64).reshape(n, m.m, 2)),
+        return WorldsView(_frozen(self.pose.view()), _frozen(self.goal.view()),
+                          _frozen(m.z.view(np.float64).reshape(n, m.m, 2)),
                           _frozen(m.vz.view(np.float64).reshape(n, m.m, 2)), _frozen(m.radii.view()),
                           _frozen(m.mask.view()), *walls, *self._hints.views())
 

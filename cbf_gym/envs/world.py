@@ -173,7 +173,7 @@ class World:
             ob = self.obstacles
             view = self._engine_view = OneWorld(self._pose[0].copy(), ob.z.view(np.float64).reshape(-1, 2),
                                                 ob.vz.view(np.float64).reshape(-1, 2), ob.radii, self.walls,
-                                                *self.hints)
+                                                *self.hints, goal=self.goal)
         robot = self._pose.copy()
         robot.setflags(write=False)  # as a SafetyBatch's: the same compiled kernels as the vector face's
         view.robot = robot

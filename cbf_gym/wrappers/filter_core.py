@@ -130,12 +130,13 @@ def filter_params(base: Params | None, *, alpha: float | None = None, interventi
 
 
 def build_engine(params: Params, n: int, *, barrier: str, margin: float, sampled_data: bool, on_infeasible: str,
-                 predictor: Predictor | None) -> tuple[HorizonLayer | None, FilterEngine]:
+                 predictor: Predictor | None, clf: bool = False) -> tuple[HorizonLayer | None, FilterEngine]:
     """The horizon layer (``None`` at T = 0) and the engine of N worlds for the resolved ``params``.
 
-    With ``on_infeasible="raise"`` the engine leaves infeasible worlds unsolved (``"none"``) and the face raises.
+    With ``on_infeasible="raise"`` the engine leaves infeasible worlds unsolved (``"none"``) and the face raises;
+    ``clf`` solves the paper's relaxed CLF row in the engine's exact QP.
     """
     layer = HorizonLayer(params, n, predictor) if params.horizon.steps(params.sim.dt) else None
     engine = FilterEngine(params, n, barrier=barrier, margin=margin, sampled_data=sampled_data,
-                          on_infeasible="none" if on_infeasible == "raise" else on_infeasible, layer=layer)
+                          on_infeasible="none" if on_infeasible == "raise" else on_infeasible, layer=layer, clf=clf)
     return layer, engine

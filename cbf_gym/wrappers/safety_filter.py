@@ -88,13 +88,15 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         env: An env whose ``unwrapped`` has ``safety_state()`` (every cbf_gym env) and a
             ``Box(-1, 1, (2,))`` action space.
         barrier: CBF kind: ``"rear_axle"`` (the paper's) or ``"traditional"`` (Remark 2).
-        clf: Add the paper's relaxed CLF row and effort term (the paper's controller).
+        clf: Add the paper's relaxed CLF row and effort term (the paper's controller), solved exactly by the
+            compiled engine (δ eliminated: two 2-variable QPs) unless ``backend`` names a solver.
         alpha: CBF gain α [1/s] (default: ``params.controller.alpha``).
         margin: Extra safe-radius margin [m] (default 0).
         sampled_data: Tighten every CBF row for the held control so that h ≥ 0 at a step's start
             implies h ≥ 0 throughout the step (default ``True``; see
             :meth:`cbf_gym.CLFCBFQP.tightening`). ``False`` gives the plain continuous-time CBF.
-        backend: ``"daqp"`` or ``"osqp"`` (default: ``params.solver.backend``).
+        backend: ``"daqp"`` or ``"osqp"``: solve the QP with that solver (:class:`~cbf_gym.CLFCBFQP`) and hand
+            its answer to the engine; default ``None``: the engine's exact compiled solve.
         params: Parameters; default: the env's (``env.unwrapped.params``) or the paper's.
         on_infeasible: ``"fallback"`` (maximin input, walls hard; never worse than braking),
             ``"brake"`` (execute (0, 0)) or ``"raise"`` (:class:`InfeasibleQPError`).
@@ -180,13 +182,14 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
             self.observation_space = feedback_space(env.observation_space)
         self.barrier = barrier
         self.use_clf = bool(clf)
-        # The default path is the compiled engine alone; the CLF row or an explicit backend= solves the QP with
-        # CLFCBFQP (daqp/OSQP) and hands its answer to the engine, which adds the fallback and the layer.
-        self.qp_path = backend is not None or self.use_clf
+        # The default path is the compiled engine alone (the CLF row included, solved exactly there); an explicit
+        # backend= solves the QP with CLFCBFQP (daqp/OSQP) and hands its answer to the engine, which adds the
+        # fallback and the layer.
+        self.qp_path = backend is not None
         self.controller = self._build_controller(solver.max_barriers) if self.qp_path else None
         self.layer, self.engine = build_engine(self.params, 1, barrier=barrier, margin=self.margin,
                                                sampled_data=self.sampled_data, on_infeasible=on_infeasible,
-                                               predictor=predictor)
+                                               predictor=predictor, clf=self.use_clf and not self.qp_path)
         self._u_max = np.array([self.params.robot.v_max, self.params.robot.omega_max])
         self._box = (float(self.params.robot.v_max), float(self.params.robot.omega_max))  # [m/s], [rad/s]
         self._lean = (not self.qp_path and (self.layer is None or self.layer.predictors is None)
@@ -253,6 +256,8 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         res = self.engine.step(world, proposed, given=given, states=states)
         self.solve_stats.add(time.perf_counter() - t0 + qp_time)
         ok = bool(res.ok[0])
+        if self.engine.clf:
+            slack = float(res.delta[0])
         if not ok:
             if self.on_infeasible == "raise":
                 raise InfeasibleQPError(f"safety QP infeasible at t = {base.safety_state().time:.2f} s")

@@ -5,9 +5,8 @@
 each env of a ``SyncVectorEnv`` of cbf_gym envs — and filters all N proposals in one compiled pass
 (:class:`cbf_gym.control.engine.FilterEngine`: rows and tightening for N × (M + W) barriers, the already-safe
 shortcut, the exact QP, the maximin fallback and the horizon layer). Each world's executed input and ``filter_*``
-info equal those of ``SafetyFilter`` on the same world to round-off. With ``clf=True`` each world's QP (the CLF row
-adds a slack variable) is solved by :class:`~cbf_gym.CLFCBFQP` (daqp) in a Python loop — slower, for the paper's
-controller — and the engine adds the fallback and the layer to those answers.
+info equal those of ``SafetyFilter`` on the same world to round-off. ``clf=True`` adds the paper's relaxed CLF row
+(its slack δ exactly eliminated: the kernel solves two 2-variable QPs and keeps the consistent one).
 """
 
 from __future__ import annotations
@@ -20,7 +19,6 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
-from cbf_gym.control.controllers import CLFCBFQP
 from cbf_gym.control.engine import FALLBACK_NAMES
 from cbf_gym.control.horizon_layer import PLAN_KINDS
 from cbf_gym.control.predict import Predictor
@@ -153,15 +151,11 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         n = self.num_envs
         self.layer, self.engine = build_engine(self.params, n, barrier=barrier, margin=margin,
                                                sampled_data=sampled_data, on_infeasible=on_infeasible,
-                                               predictor=predictor)
-        # the CLF row runs on CLFCBFQP per world (daqp), whose answers the engine takes for the same rows
-        self.clf = [CLFCBFQP(self.params, barrier=barrier, clf=True, margin=margin, shortcut=True,
-                             sampled_data=sampled_data) for _ in range(n)] if clf else None
-        # the native env hands the engine read-only views of its arrays (no SafetyBatch copies) unless a path needs
-        # the batch itself (the CLF row's per-world QPs, a user predictor's states)
+                                               predictor=predictor, clf=bool(clf))
+        # the native env hands the engine read-only views of its arrays (no SafetyBatch copies) unless a user
+        # predictor needs the batch's states
         view = getattr(base_env, "engine_view", None)
-        self._view = view if callable(view) and not clf and (self.layer is None or
-                                                                   self.layer.predictors is None) else None
+        self._view = view if callable(view) and (self.layer is None or self.layer.predictors is None) else None
         self._u_max = np.array([self.params.robot.v_max, self.params.robot.omega_max])
         mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self._mode = mode if isinstance(mode, AutoresetMode) else AutoresetMode(mode)
@@ -181,9 +175,6 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             arr[rows] = 0
         if self.layer is not None:
             self.layer.reset(rows)
-        if self.clf is not None:
-            for i in np.flatnonzero(rows).tolist():
-                self.clf[i].reset()
 
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
@@ -236,14 +227,11 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         proposed = self._proposals(actions)
         t0 = time.perf_counter()
         live = ~self._autoreset
-        given, delta = None, None
         if self._view is not None:
             res = self.engine.step(self._view(), proposed, live=live)
         else:
             batch = self._read()
-            if self.clf is not None:
-                given, delta = self._solve_clf(batch, proposed)
-            res = self.engine.step(batch, proposed, live=live, given=given,
+            res = self.engine.step(batch, proposed, live=live,
                                    states=None if self.layer is None else (lambda i: self._state(batch, i)))
         self.solve_stats.add(time.perf_counter() - t0)
         if self.on_infeasible == "raise" and (~res.ok & live).any():
@@ -258,7 +246,7 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         else:
             plan, clearance = np.full(n, "none", dtype="<U8"), np.full(n, np.nan)
         correction = np.hypot(executed[:, 0] - proposed[:, 0], executed[:, 1] - proposed[:, 1])
-        slack = np.zeros(n) if delta is None else delta.copy()
+        slack = res.delta.copy()
         slack[~res.ok] = np.nan
         active = res.active.copy()
         if res.shortcut.any():
@@ -278,25 +266,6 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             "filter_plan_clearance": clearance,
         }
         return executed / self._u_max, info
-
-    def _solve_clf(self, batch: SafetyBatch, proposed: NDArray[np.float64]) -> tuple[tuple[Any, Any], Any]:
-        """Each world's CLF-CBF-QP on daqp (the Python path): ``((u (N, 2), ok (N,)), δ (N,))``."""
-        assert self.clf is not None
-        n = self.num_envs
-        u, ok, delta = np.full((n, 2), np.nan), np.zeros(n, dtype=np.bool_), np.full(n, np.nan)
-        for i, ctrl in enumerate(self.clf):
-            om, wm = batch.obstacle_mask[i], batch.wall_mask[i]
-            walls = Walls(batch.wall_normals[i][wm], batch.wall_offsets[i][wm]) if wm.any() else None
-            rows = int(om.sum()) + int(wm.sum())
-            if rows > ctrl.max_barriers:  # grow the layout once, as the single filter does
-                self.clf[i] = ctrl = CLFCBFQP(self.params, barrier=ctrl.barrier, clf=True, margin=ctrl.margin,
-                                              shortcut=True, sampled_data=ctrl.sampled_data,
-                                              max_barriers=max(rows, 2 * ctrl.max_barriers))
-            res = ctrl.solve(batch.robot[i], batch.goal[i], batch.obstacle_positions[i][om],
-                             batch.obstacle_velocities[i][om], batch.obstacle_radii[i][om], proposed[i], walls)
-            if res.ok:
-                u[i], ok[i], delta[i] = res.u, True, res.delta
-        return (u, ok), delta
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """Filter the actions, step the envs with the safe ones, and add the ``filter_*`` info arrays."""

@@ -181,3 +181,43 @@ def test_engine_at_n1_equals_the_numpy_kernel() -> None:
         assert min_h == pytest.approx(float(r.min_h[0]), abs=1e-12)
         kinds.add("shortcut" if shortcut else fallback or "qp")
     assert {"shortcut", "qp", "maximin"} <= kinds
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+def test_engine_clf_row_equals_clfcbfqp_on_daqp(seed: int) -> None:
+    """The CLF row in the kernel (δ eliminated exactly: two 2-variable QPs) gives daqp's answers to the 3-variable QP.
+
+    Random worlds and goals, so that both cases occur: the CLF condition met with δ = 0, and relaxed (δ > 0).
+    """
+    from dataclasses import replace
+
+    from cbf_gym.control.controllers import CLFCBFQP
+    from cbf_gym.control.engine import FilterEngine
+    from cbf_gym.core.certificates import Walls
+
+    rng = np.random.default_rng(seed)
+    n = 300
+    batch = _batch(rng, n, 4, 4)
+    goal = np.column_stack((rng.uniform(-4.0, 4.0, (n, 2)), rng.uniform(-np.pi, np.pi, n)))
+    near = rng.random(n) < 0.3  # goals close by: V small, the CLF often satisfiable
+    goal[near, :2] = batch.robot[near, :2] + rng.normal(0.0, 0.2, (near.sum(), 2))
+    batch = replace(batch, goal=goal)
+    proposal = rng.uniform(-1.0, 1.0, (n, 2)) * np.array([2.0, 1.5])
+    engine = FilterEngine(Params(), n, clf=True, on_infeasible="none")
+    res = engine.step(batch, proposal)
+    ref = CLFCBFQP(Params(), clf=True, shortcut=True, sampled_data=True)
+    relaxed = satisfied = 0
+    for i in range(n):
+        om, wm = batch.obstacle_mask[i], batch.wall_mask[i]
+        walls = Walls(batch.wall_normals[i][wm], batch.wall_offsets[i][wm]) if wm.any() else None
+        r = ref.solve(batch.robot[i], goal[i], batch.obstacle_positions[i][om], batch.obstacle_velocities[i][om],
+                      batch.obstacle_radii[i][om], proposal[i], walls)
+        assert bool(res.ok[i]) == r.ok, i
+        if not r.ok:
+            assert np.isnan(res.delta[i])
+            continue
+        np.testing.assert_allclose(res.u[i], r.u, atol=2e-6, err_msg=f"world {i}")
+        assert abs(res.delta[i] - max(r.delta, 0.0)) <= 1e-5 * (1.0 + abs(r.delta)), i
+        relaxed += res.delta[i] > 1e-6
+        satisfied += res.delta[i] == 0.0
+    assert relaxed > 20 and satisfied > 20  # both branches exercised
