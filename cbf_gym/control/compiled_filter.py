@@ -32,7 +32,7 @@ def _feasible(wa0: F64, wa1: F64, wb: F64, cnt: int, px: float, py: float, tol: 
     return True
 
 
-@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")  # not inlined: called at three places, compiled once
 def _solve2(a_hat: F64, b_hat: F64, used: B, nr: int, lo0: float, hi0: float, lo1: float, hi1: float, li00: float,
             li10: float, li11: float, q0: float, q1: float, xa0: float, xa1: float, xb: float, extra: bool,
             tol: float, tiny: float, wa0: F64, wa1: F64, wb: F64) -> tuple[bool, float, float]:
@@ -224,7 +224,7 @@ def onestep_kernel(robot: F64, goal: F64, positions: F64, velocities: F64, radii
         q1 = -2.0 * v0 * q10 + -2.0 * w0 * q11
         if not clf:
             found, ux, uy = _solve2(a_hat[e], b_hat[e], used[e], nr, lo0, hi0, lo1, hi1, li00, li10, li11, q0, q1,
-                                    0.0, 0.0, 0.0, False, tol, tiny, wa0, wa1, wb)
+                                    0.0, 0.0, 0.0, clf, tol, tiny, wa0, wa1, wb)  # typed flags: one compile
         else:
             # the CLF row δ ≥ g(u) = L_gV·u + γV with δ free: δ* = max(g(u), 0), so the QP is the smaller of two
             # exact 2-variable ones: with p·g(u)² in the objective (the answer if g ≥ 0 there), else with g(u) ≤ 0
@@ -243,14 +243,14 @@ def onestep_kernel(robot: F64, goal: F64, positions: F64, velocities: F64, radii
             l22 = math.sqrt(b11 - l21 * l21)
             found, ux, uy = _solve2(a_hat[e], b_hat[e], used[e], nr, lo0, hi0, lo1, hi1, 1.0 / l11,
                                     -l21 / (l11 * l22), 1.0 / l22, q0 + 2.0 * pw * gv * lgv0,
-                                    q1 + 2.0 * pw * gv * lgv1, 0.0, 0.0, 0.0, False, tol, tiny, wa0, wa1, wb)
+                                    q1 + 2.0 * pw * gv * lgv1, 0.0, 0.0, 0.0, not clf, tol, tiny, wa0, wa1, wb)
             g = lgv0 * ux + lgv1 * uy + gv
             if found and g < 0.0:  # the CLF holds with δ = 0 nearby: the optimum keeps g ≤ 0
                 l11 = math.sqrt(m00)
                 l21 = m01 / l11
                 l22 = math.sqrt(m11 - l21 * l21)
                 found, ux, uy = _solve2(a_hat[e], b_hat[e], used[e], nr, lo0, hi0, lo1, hi1, 1.0 / l11,
-                                        -l21 / (l11 * l22), 1.0 / l22, q0, q1, -lgv0, -lgv1, gv, True, tol, tiny,
+                                        -l21 / (l11 * l22), 1.0 / l22, q0, q1, -lgv0, -lgv1, gv, clf, tol, tiny,
                                         wa0, wa1, wb)
                 g = 0.0
             delta[e] = max(g, 0.0)
