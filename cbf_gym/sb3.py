@@ -66,24 +66,35 @@ class VecEnvAdapter(VecEnv):
 
     # ------------------------------------------------------------------ info conversion
     def _split(self, info: dict[str, Any]) -> list[dict[str, Any]]:
-        """Gymnasium's dict of arrays with ``_key`` masks → one dict per world (Python scalars, rows as arrays)."""
-        out: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        """Gymnasium's dict of arrays with ``_key`` masks → one dict per world (Python scalars, rows as arrays).
+
+        Keys every world has are zipped into the dicts at C speed; masked keys (episode ends) are added after.
+        """
+        keys: list[str] = []
+        cols: list[Any] = []
+        partial: list[tuple[str, Any, list[bool]]] = []
         for key, value in info.items():
             if key[:1] == "_" or key in ("final_obs", "final_info"):
                 continue
-            mask = info.get("_" + key)
             if isinstance(value, dict):  # a nested vector info
                 value = self._split(value)
             elif isinstance(value, np.ndarray):  # (lists: far cheaper to walk than numpy scalars at small N)
                 value = value.tolist() if value.ndim == 1 else list(value)
+            mask = info.get("_" + key)
             flags = None if mask is None else np.asarray(mask).tolist()
+            if len(value) != self.num_envs:
+                raise ValueError(f"info[{key!r}] has {len(value)} entries for {self.num_envs} worlds")
             if flags is None or all(flags):
-                for d, x in zip(out, value, strict=True):
-                    d[key] = x
+                keys.append(key)
+                cols.append(value)
             else:
-                for i, (d, x) in enumerate(zip(out, value, strict=True)):
-                    if flags[i]:
-                        d[key] = x
+                partial.append((key, value, flags))
+        out = [dict(zip(keys, row, strict=True)) for row in zip(*cols, strict=True)] if cols else \
+            [{} for _ in range(self.num_envs)]
+        for key, value, flags in partial:
+            for d, x, f in zip(out, value, flags, strict=True):
+                if f:
+                    d[key] = x
         return out
 
     # ------------------------------------------------------------------ VecEnv API
