@@ -151,3 +151,17 @@ def test_learning_through_the_adapter_sac() -> None:
     assert model.num_timesteps >= 1200 and model.replay_buffer.size() > 0
     # SB3's replay buffer kept the terminal observations the adapter handed it (5-step episodes)
     assert model.replay_buffer.dones[: model.replay_buffer.size()].any()
+
+
+def test_split_infos_hold_python_scalars_masked_keys_and_reject_a_short_column() -> None:
+    """Per-world infos: Python scalars (as a single env's), rows as arrays, masked keys only where set."""
+    venv = _native()
+    venv.reset()
+    _, _, _, infos = venv.step(np.ones((N, 2), dtype=np.float32))
+    assert type(infos[0]["filter_intervened"]) is bool and type(infos[0]["filter_correction"]) is float
+    assert type(infos[0]["filter_plan"]) is str and infos[0]["filter_executed"].shape == (2,)
+    mask = np.array([True, False, True])
+    split = venv._split({"a": np.arange(3.0), "b": np.array([1, 2, 3]), "_b": mask})
+    assert [d.get("b") for d in split] == [1, None, 3] and [d["a"] for d in split] == [0.0, 1.0, 2.0]
+    with pytest.raises(ValueError, match="'a'"):
+        venv._split({"a": np.arange(2.0)})
