@@ -20,6 +20,7 @@ from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
 from cbf_gym.control.engine import FALLBACK_NAMES
+from cbf_gym.control.horizon_kernels import KIND_NONE
 from cbf_gym.control.horizon_layer import PLAN_KINDS
 from cbf_gym.control.predict import Predictor
 from cbf_gym.core.certificates import Walls
@@ -41,6 +42,7 @@ STEP_KEYS = ("filter_proposed", "filter_executed", "filter_correction", "filter_
              "filter_plan_clearance")
 
 
+_STEP_MASK_KEYS = tuple((key, "_" + key) for key in STEP_KEYS)
 _PLAN_NAMES = np.array(PLAN_KINDS, dtype="<U8")
 _STATUS = np.array(["infeasible", "solved"])  # indexed by the QP's ok
 
@@ -224,6 +226,11 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             ValueError: A wrong shape or a NaN/inf proposal.
             InfeasibleQPError: A world's QP has no solution and ``on_infeasible="raise"``.
         """
+        safe, info, _ = self._filter(actions)
+        return safe, info
+
+    def _filter(self, actions: Any) -> tuple[NDArray[np.float64], dict[str, Any], NDArray[np.bool_]]:
+        """:meth:`filter`, and which live worlds ran unverified (for :meth:`step`'s counters)."""
         proposed = self._proposals(actions)
         t0 = time.perf_counter()
         live = ~self._autoreset
@@ -238,19 +245,14 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             bad = np.flatnonzero(~res.ok & live).tolist()
             raise InfeasibleQPError(f"safety QP infeasible in worlds {bad}")
         executed = res.u.copy()
-        n = self.num_envs
-        if self.layer is not None:
-            plan = _PLAN_NAMES[res.kind]
-            plan[~live] = "none"
-            clearance = np.where(live, res.clearance, np.nan)
-        else:
-            plan, clearance = np.full(n, "none", dtype="<U8"), np.full(n, np.nan)
-        correction = np.hypot(executed[:, 0] - proposed[:, 0], executed[:, 1] - proposed[:, 1])
-        slack = res.delta.copy()
-        slack[~res.ok] = np.nan
-        active = res.active.copy()
-        if res.shortcut.any():
-            active[res.shortcut] = False
+        # (few numpy calls: at small N their count, not the arithmetic, is the cost)
+        kind = np.where(live, res.kind, KIND_NONE)
+        plan = _PLAN_NAMES[kind]
+        clearance = np.where(live, res.clearance, np.nan)
+        d = executed - proposed
+        correction = np.hypot(d[:, 0], d[:, 1])
+        slack = np.where(res.ok, res.delta, np.nan)
+        active = res.active & ~res.shortcut[:, None]
         info = {
             "filter_proposed": proposed,
             "filter_executed": executed,
@@ -265,26 +267,27 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             "filter_plan": plan,
             "filter_plan_clearance": clearance,
         }
-        return executed / self._u_max, info
+        return executed / self._u_max, info, live & (kind == KIND_NONE)
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """Filter the actions, step the envs with the safe ones, and add the ``filter_*`` info arrays."""
-        safe, finfo = self.filter(actions)
+        safe, finfo, unverified = self._filter(actions)
         live = ~self._autoreset
         if self._mode is AutoresetMode.NEXT_STEP:
             self._reset_episodes(self._autoreset)  # those worlds start a new episode in this step
         obs, reward, terminated, truncated, info = self.env.step(safe)
         info = dict(info)
-        for key in STEP_KEYS:
+        for key, mask_key in _STEP_MASK_KEYS:
             info[key] = finfo[key]
-            info["_" + key] = live
+            info[mask_key] = live
+        intervened = live & finfo["filter_intervened"]
         self._steps += live
-        self._interventions += live & finfo["filter_intervened"]
-        self._infeasible += live & ~finfo["filter_feasible"]
-        self._correction_sum += np.where(live, finfo["filter_correction"], 0.0)
-        self._unverified += live & (finfo["filter_plan"] == "none")
+        self._interventions += intervened
+        self._infeasible += live > finfo["filter_feasible"]  # live and not feasible
+        self._correction_sum += finfo["filter_correction"] * live
+        self._unverified += unverified
         if self.intervention_penalty:
-            reward = np.where(live & finfo["filter_intervened"], reward - self.intervention_penalty, reward)
+            reward = np.where(intervened, reward - self.intervention_penalty, reward)
         done = np.logical_or(terminated, truncated)
         final = done & live
         if final.any():
