@@ -3,8 +3,11 @@
 :func:`onestep_kernel` per world: the barrier rows of obstacles and walls with the sampled-data tightening and row
 normalisation, the box-redundancy test, the already-safe shortcut, and the exact 2-variable QP
 min (u − u_ref)ᵀQ(u − u_ref) s.t. rows and box by active-set enumeration (the proposal; each single row; each pair
-of rows; within a phase the nearest KKT point, first in enumeration order on ties) — or, for the CLF row, daqp and
-OSQP, another back end's answers to the *same* rows. Worlds whose QP is infeasible are listed for the caller's
+of rows; within a phase the nearest KKT point, first in enumeration order on ties: :func:`_solve2`) — or daqp's and
+OSQP's answers to the *same* rows. With the paper's relaxed CLF row (``consts.clf``) the slack is eliminated exactly:
+for the row δ ≥ g(u) = L_gV·u + γV with δ free, δ* = max(g(u), 0), and the 3-variable QP's optimum is the answer of
+min f(u) + p·g(u)² (when g ≥ 0 there) or else of min f(u) s.t. g(u) ≤ 0 — two 2-variable projections in per-world
+metrics. Worlds whose QP is infeasible are listed for the caller's
 maximin fallback (:mod:`cbf_gym.control.compiled_fallback`). The numpy oracle is
 ``tests/oracles/batched_filter.py``; this module holds the one production copy of these formulas.
 """
@@ -134,8 +137,8 @@ def onestep_kernel(robot: F64, goal: F64, positions: F64, velocities: F64, radii
     Inputs as :func:`filter_kernel` (``goal`` (N, 3) is read with the CLF row only); ``consts`` a
     :data:`~cbf_gym.control.kernel_consts.FILTER_CONSTS` record, whose ``clf`` adds the paper's relaxed CLF row and
     ½uᵀHu (its slack δ written into ``delta``, 0 without it, NaN where infeasible);
-    ``given``: take ``given_u``/``given_ok`` (another back end's answers to the *same* rows: the CLF row, daqp,
-    OSQP) instead of this exact QP; ``on_infeasible`` 0 (the caller falls back), 1 (brake) or 2 (the caller
+    ``given``: take ``given_u``/``given_ok`` (another back end's answers to the *same* rows: daqp, OSQP) instead of
+    this exact QP; ``on_infeasible`` 0 (the caller falls back), 1 (brake) or 2 (the caller
     raises; a world being reset (``live`` False) gets any input). Outputs are written into ``u`` … ``used``;
     ``fallback`` gets 0 (none) or 2 (brake) here, 1 (maximin) from the caller's fallback.
 

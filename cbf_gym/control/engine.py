@@ -4,8 +4,8 @@
 runs, for every live world, three compiled stages:
 
 1. :func:`cbf_gym.control.compiled_filter.onestep_kernel`: the barrier rows of obstacles and walls with their
-   sampled-data tightening and the exact 2-variable QP (the already-safe shortcut first), or answers a caller solved
-   elsewhere (the CLF row, daqp, OSQP: ``given``) for the *same* rows; braking where asked;
+   sampled-data tightening and the exact QP (2 variables, 3 with the CLF row's slack; the already-safe shortcut
+   first), or answers a caller solved elsewhere (daqp, OSQP: ``given``) for the *same* rows; braking where asked;
 2. the maximin fallback of the worlds whose QP is infeasible (walls kept hard,
    :mod:`cbf_gym.control.compiled_fallback`), only when there are such worlds;
 3. with a horizon layer, :func:`cbf_gym.control.horizon_kernels.decide_kernel`: guard rows, then verify, search
@@ -234,7 +234,7 @@ class FilterEngine:
             batch: A :class:`~cbf_gym.SafetyBatch` (or anything with its fields; float64, C-contiguous).
             proposed: Physical proposals (N, 2) [m/s, rad/s], inside the input box.
             live: Worlds to decide (default all); the others get the one-step answer and kind ``"none"``.
-            given: ``(u (N, 2), ok (N,))`` solved by another back end for the same rows (the CLF row, daqp, OSQP).
+            given: ``(u (N, 2), ok (N,))`` solved by another back end for the same rows (daqp, OSQP).
             states: With a user predictor: ``states(i)``, world i's :class:`~cbf_gym.SafetyState`.
 
         Returns:
