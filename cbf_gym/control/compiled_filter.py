@@ -7,9 +7,10 @@ of rows; within a phase the nearest KKT point, first in enumeration order on tie
 OSQP's answers to the *same* rows. With the paper's relaxed CLF row (``consts.clf``) the slack is eliminated exactly:
 for the row δ ≥ g(u) = L_gV·u + γV with δ free, δ* = max(g(u), 0), and the 3-variable QP's optimum is the answer of
 min f(u) + p·g(u)² (when g ≥ 0 there) or else of min f(u) s.t. g(u) ≤ 0 — two 2-variable projections in per-world
-metrics. Worlds whose QP is infeasible are listed for the caller's
-maximin fallback (:mod:`cbf_gym.control.compiled_fallback`). The numpy oracle is
-``tests/oracles/batched_filter.py``; this module holds the one production copy of these formulas.
+metrics. Worlds whose QP is infeasible are listed for the caller's maximin fallback
+(:mod:`cbf_gym.control.compiled_fallback`). The numpy oracle is ``tests/oracles/batched_filter.py``. One more copy of
+the rows lives in production: :class:`~cbf_gym.CLFCBFQP` (numpy), which an explicit ``backend=``, ``simulate`` and the
+HOCBF use; tests keep the two equal.
 """
 
 from __future__ import annotations
