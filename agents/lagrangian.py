@@ -251,7 +251,10 @@ class LagrangianCallback(BaseCallback):
 
     def _init_callback(self) -> None:
         if self.update_every is None:
-            n_steps = getattr(self.model, "n_steps", None)
+            from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+            # SB3's SAC/TD3 carry an ``n_steps`` too (1, the n-step return), so the type decides, not the attribute
+            n_steps = None if isinstance(self.model, OffPolicyAlgorithm) else getattr(self.model, "n_steps", None)
             self.update_every = (int(n_steps) * self.env.num_envs if n_steps is not None
                                  else OFF_POLICY_UPDATE_EVERY)
 

@@ -92,6 +92,18 @@ def test_no_episodes_no_update_and_off_policy_interval() -> None:
     assert cb.lam == pytest.approx(0.5) and cb.history[0]["episodes"] == 4096  # every pending episode
 
 
+@pytest.mark.parametrize("algo", ["SAC", "TD3"])
+def test_real_off_policy_models_update_every_4096_steps(algo: str) -> None:
+    # SB3's off-policy models have n_steps == 1 (the n-step return): that must not make λ update every episode
+    import stable_baselines3 as sb3
+
+    model = getattr(sb3, algo)("MlpPolicy", gym.make("Pendulum-v1"), policy_kwargs={"net_arch": [4]}, device="cpu")
+    assert model.n_steps == 1
+    cb = LagrangianCallback(FakeEnv([1.0]), 0.0, 0.5, update_every=None)  # type: ignore[arg-type]
+    cb.init_callback(model)
+    assert cb.update_every == 4096
+
+
 def test_pid_terms_and_infinite_limit() -> None:
     cb, _, model = _callback([0.4], limit=0.1, lr=0.5, kp=1.0, kd=2.0)
     assert cb.update([0.4]) == pytest.approx(0.3 + 0.15)  # kp·e + I (no derivative on the first update)
