@@ -17,7 +17,10 @@ The config (YAML) has up to two sources of trials, both optional:
   signal variants × seeds, plus baselines);
 * ``grid``: ``base`` (keyword arguments of :func:`agents.train.train`) and ``axes`` (name → list of values), whose
   cartesian product is added (e.g. a sweep over ``correction_penalty``); combinations that ``train`` rejects are
-  skipped and listed.
+  skipped and listed. Two kinds of axis are not ``train`` keywords: ``train_level`` (the env's ``level`` in
+  ``env_kwargs``, labelled ``train_level=N``), and a *bundle*: any other name whose values are mappings of
+  ``train`` keywords, each merged into the trial as one setting (e.g. ``setting: [{filtered: false},
+  {filtered: true, constraint: "intervention:0.10", observe_filter: true}]``; the signals label tells them apart).
 
 and ``evaluation`` (``eval_episodes``, ``eval_seed``, ``eval_levels``), ``name``, ``out``, ``max_concurrent``,
 ``cpus_per_trial``. Results (``records/``, ``results.md``, ``results.json``, the PNGs) land in ``out`` exactly as
@@ -28,6 +31,7 @@ trial's result, so the table is complete although run folders stay on the nodes 
 from __future__ import annotations
 
 import argparse
+import inspect
 import itertools
 import json
 import sys
@@ -103,17 +107,32 @@ def grid_trials(base: dict[str, Any], axes: dict[str, Sequence[Any]]) -> tuple[l
     Returns:
         ``(trials, skipped)``: combinations :func:`agents.train.check_options` rejects are skipped, with why.
     """
-    from agents.train import check_options
+    from agents.train import check_options, train
 
+    keywords = set(inspect.signature(train).parameters) - {"out"}
+    bundles = set()
     for key, values in axes.items():
         if not isinstance(values, list) or not values:
             raise ValueError(f"grid axis {key!r} must be a non-empty list, got {values!r}")
+        if key in keywords or key == _LEVEL_AXIS:
+            continue
+        if not all(isinstance(v, dict) for v in values):
+            raise ValueError(f"grid axis {key!r} is not a keyword of agents.train.train (nor train_level), so its "
+                             f"values must be mappings of train keywords (a bundle), got {values!r}")
+        bad = sorted({k for v in values for k in v} - keywords - {_LEVEL_AXIS})
+        if bad:
+            raise ValueError(f"grid axis {key!r}: {bad} are not keywords of agents.train.train")
+        bundles.add(key)
     trials, skipped = [], []
     names = list(axes)
     for combo in itertools.product(*(axes[n] for n in names)):
-        kw = {"progress": False, "eval_freq": 10**9, "eval_episodes": 20, **base,
-              **dict(zip(names, combo, strict=True))}
-        others = [f"{n}={v}" for n, v in zip(names, combo, strict=True) if n not in (*_SIGNALS, "seed", "filtered")]
+        kw = {"progress": False, "eval_freq": 10**9, "eval_episodes": 20, **base}
+        for n, v in zip(names, combo, strict=True):
+            kw.update(v if n in bundles else {n: v})
+        if _LEVEL_AXIS in kw:
+            kw["env_kwargs"] = {**(kw.get("env_kwargs") or {}), "level": int(kw.pop(_LEVEL_AXIS))}
+        others = [f"{n}={v}" for n, v in zip(names, combo, strict=True)
+                  if n not in (*_SIGNALS, "seed", "filtered", *bundles)]
         tag = ",".join([describe_signals(kw), *others])
         try:
             check_options(**{k: v for k, v in kw.items() if k in _CHECKED})
@@ -129,6 +148,7 @@ def grid_trials(base: dict[str, Any], axes: dict[str, Sequence[Any]]) -> tuple[l
     return trials, skipped
 
 
+_LEVEL_AXIS = "train_level"  # grid axis: the training env's level (env_kwargs["level"])
 _SIGNALS = ("intervention_penalty", "correction_penalty", "penalty_ramp", "observe_filter", "store_executed",
             "residual", "residual_scale", "constraint", "lagrangian_lr")
 _CHECKED = ("algo", "filtered", "timesteps", "n_envs", "intervention_penalty", "correction_penalty",

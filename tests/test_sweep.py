@@ -102,3 +102,37 @@ def test_a_grid_without_horizon_is_labelled_and_evaluated_as_the_filters_default
     # evaluated through the filter it was trained with ({} = the default horizon layer), on and off
     assert seen == [(True, {}), (False, {}), (True, {"horizon": 0.0}), (False, {"horizon": 0.0}),
                     (True, {"horizon": 2.0}), (False, {"horizon": 2.0})]
+
+
+def test_issue19_full_grid_expands_to_90_labelled_trials():
+    from collections import Counter
+    from pathlib import Path
+
+    cfg = load_config(Path(__file__).parents[1] / "agents" / "configs" / "sweeps" / "issue19_full.yaml")
+    trials, skipped = grid_trials(cfg["grid"]["base"], cfg["grid"]["axes"])
+    assert len(trials) == 3 * 5 * 3 * 2 and not skipped
+    assert len({t["name"] for t in trials}) == 90  # one run folder each
+    rows = Counter((t["tags"]["algo"], t["tags"]["filter"], t["tags"]["variant"]) for t in trials)
+    assert len(rows) == 3 * 5 * 2 and set(rows.values()) == {3}  # a table row per algo x setting x level, 3 seeds
+    variants = {v for _a, _f, v in rows}
+    assert variants == {f"{v},train_level={n}" for n in (1, 2) for v in (
+        "none", "constraint(collision<=0.05)", "constraint(intervention<=0.10)+observe",
+        "residual(clf,0.5)+constraint(intervention<=0.10)+observe")}
+    assert {(f, v.rsplit(",", 1)[0]) for _a, f, v in rows} == {
+        ("off", "none"), ("off", "constraint(collision<=0.05)"), ("horizon", "none"),
+        ("horizon", "constraint(intervention<=0.10)+observe"),
+        ("horizon", "residual(clf,0.5)+constraint(intervention<=0.10)+observe")}
+    for t in trials:
+        kw = t["train"]
+        assert kw["env_kwargs"] == {"level": int(t["tags"]["variant"][-1])} and "train_level" not in kw
+        assert kw["n_envs"] == (4 if kw["algo"] == "ppo" else 1) and "learner" not in kw and "setting" not in kw
+
+
+def test_bundle_axes_are_checked():
+    base = {"algo": "ppo", "env_id": "cbf_gym/UnicycleNav-v0", "timesteps": 10}
+    with pytest.raises(ValueError, match="'setting' is not a keyword"):
+        grid_trials(base, {"setting": [1, 2]})
+    with pytest.raises(ValueError, match=r"'setting': \['filter'\] are not keywords"):
+        grid_trials(base, {"setting": [{"filter": True}]})
+    trials, skipped = grid_trials(base, {"setting": [{"filtered": False, "observe_filter": True}, {"filtered": True}]})
+    assert len(trials) == 1 and "need the filter" in skipped[0] and trials[0]["train"]["filtered"] is True
