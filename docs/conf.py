@@ -176,6 +176,7 @@ REPORT_TITLES = {
     "experiment/lagrangian/nofilter_lr1/results": "Lagrangian baseline without a filter, lagrangian-lr 1.0: full table",
     "experiment/level2/results": "Level-2 training, residual PPO with an intervention budget: full table",
     "experiment/level2_1m/results": "Level-2 training, 1M steps: full table",
+    "experiment/offpolicy_budget/results": "SAC and TD3 with an intervention budget: full table",
 }
 
 
