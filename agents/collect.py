@@ -9,7 +9,8 @@ For runs trained by hand (or on another machine) the same way :func:`agents.tria
 trials it trains: each run's ``model.zip`` with and without the filter it was trained with (a run trained
 without one: through the one-step filter) on the same held-out scenes at each level, its training totals from
 ``summary.json`` and its learning curve from ``episodes.csv``. Runs that differ only in their seed form one row
-(means ± std); the label is built from ``config.yaml`` (:func:`agents.sweep.describe_signals`). Writes
+(means ± std); the label is built from ``config.yaml``: the signals (:func:`agents.sweep.describe_signals`), any
+env kwargs besides the level, and the training level (``train_level=N``; 1 where the config names none). Writes
 ``records/<run>.json``, ``results.json``, ``results.md`` and the PNGs into ``--out`` (a run already recorded
 there is not evaluated again).
 """
@@ -27,7 +28,7 @@ import yaml
 
 from agents.residual import residual_kwargs
 from agents.sweep import describe_signals
-from agents.trials import _curve, _evaluate, report, write_results
+from agents.trials import _curve, _evaluate, report, train_level, with_train_level, write_results
 
 __all__ = ["collect", "main", "record_from_run"]
 
@@ -45,7 +46,9 @@ def _tags(config: dict[str, Any]) -> dict[str, Any]:
     extra = {k: v for k, v in (config.get("env_kwargs") or {}).items() if k != "level"}
     if extra:
         variant += "," + ",".join(f"{k}={v}" for k, v in sorted(extra.items()))
-    return {"algo": config["algo"], "filter": filt, "variant": variant, "seed": int(config.get("seed", 0))}
+    env_kwargs = config.get("env_kwargs")  # old runs name no level when they trained on the default, 1
+    return {"algo": config["algo"], "filter": filt, "variant": with_train_level(variant, env_kwargs),
+            "train_level": train_level(env_kwargs), "seed": int(config.get("seed", 0))}
 
 
 def record_from_run(run_dir: Path, eval_episodes: int = 100, eval_seed: int = 50_000,

@@ -9,9 +9,10 @@ Usage::
 Every combination is one trial (:func:`run_trial`): :func:`agents.train.train`, then the final model evaluated with
 and without the filter on the same held-out scenes (seeds from ``--eval-seed``) at each of ``--eval-levels``.
 Trials run on Ray Tune (:mod:`agents.sweep`; ``--runner serial`` runs them one after another in this process).
-Filter off is trained with variant ``none`` only (the signals need a filter). Results stream into ``--out`` as
-trials finish: ``records/<trial>.json``, ``results.json``, ``results.md`` (the table, means ± std over seeds)
-and ``learning_curves.png`` / ``intervention_rate.png``.
+Filter off is trained with variant ``none`` only (the signals need a filter). Each record's signal label ends
+with its training level (``correction+observe,train_level=1``; :func:`agents.trials.with_train_level`). Results
+stream into ``--out`` as trials finish: ``records/<trial>.json``, ``results.json``, ``results.md`` (the table,
+means ± std over seeds) and ``learning_curves.png`` / ``intervention_rate.png``.
 
 Variants (:data:`VARIANTS`): ``none``; ``indicator`` (``--indicator-penalty`` per intervened step);
 ``correction`` (``--correction-penalty`` k·‖u_exec − u_prop‖); ``correction+observe`` (plus the filter

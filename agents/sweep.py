@@ -18,7 +18,8 @@ The config (YAML) has up to two sources of trials, both optional:
 * ``grid``: ``base`` (keyword arguments of :func:`agents.train.train`) and ``axes`` (name → list of values), whose
   cartesian product is added (e.g. a sweep over ``correction_penalty``); combinations that ``train`` rejects are
   skipped and listed. Two kinds of axis are not ``train`` keywords: ``train_level`` (the env's ``level`` in
-  ``env_kwargs``, labelled ``train_level=N``), and a *bundle*: any other name whose values are mappings of
+  ``env_kwargs``, labelled ``train_level=N``; without that axis the label names the level of ``env_kwargs``,
+  1 where they name none, as for every run), and a *bundle*: any other name whose values are mappings of
   ``train`` keywords, each merged into the trial as one setting (e.g. ``setting: [{filtered: false},
   {filtered: true, constraint: "intervention:0.10", observe_filter: true}]``; the signals label tells them apart).
 
@@ -42,7 +43,7 @@ from typing import Any
 import yaml
 
 from agents.residual import DEFAULT_SCALE
-from agents.trials import build_trials, run_trial, write_results
+from agents.trials import build_trials, run_trial, train_level, with_train_level, write_results
 
 __all__ = ["StreamResults", "describe_signals", "grid_trials", "load_config", "main", "run_sweep", "run_trials"]
 
@@ -133,7 +134,9 @@ def grid_trials(base: dict[str, Any], axes: dict[str, Sequence[Any]]) -> tuple[l
             kw["env_kwargs"] = {**(kw.get("env_kwargs") or {}), "level": int(kw.pop(_LEVEL_AXIS))}
         others = [f"{n}={v}" for n, v in zip(names, combo, strict=True)
                   if n not in (*_SIGNALS, "seed", "filtered", *bundles)]
-        tag = ",".join([describe_signals(kw), *others])
+        tag = ",".join([describe_signals(kw), *others])  # names the run folder, as before the level label
+        level = train_level(kw.get("env_kwargs"))
+        label = tag if _LEVEL_AXIS in names else with_train_level(tag, kw.get("env_kwargs"))
         try:
             check_options(**{k: v for k, v in kw.items() if k in _CHECKED})
         except ValueError as exc:
@@ -143,8 +146,8 @@ def grid_trials(base: dict[str, Any], axes: dict[str, Sequence[Any]]) -> tuple[l
         filt = "off" if not kw.get("filtered") else ("one-step" if kw.get("horizon") == 0 else "horizon")
         name = f"{kw['algo']}_{filt}_{tag}_s{kw.get('seed', 0)}"
         name = "".join(c if c.isalnum() or c in "._-" else "-" for c in name)
-        trials.append({"name": name, "train": kw, "tags": {"algo": kw["algo"], "filter": filt, "variant": tag,
-                                                           "seed": int(kw.get("seed", 0))}})
+        trials.append({"name": name, "train": kw, "tags": {"algo": kw["algo"], "filter": filt, "variant": label,
+                                                           "train_level": level, "seed": int(kw.get("seed", 0))}})
     return trials, skipped
 
 

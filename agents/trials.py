@@ -20,11 +20,49 @@ from agents.factory import make_env, validate_filter_kwargs
 from agents.residual import residual_kwargs
 from agents.train import ALGOS, train
 
-__all__ = ["FILTERS", "VARIANTS", "build_trials", "report", "run_trial", "write_results"]
+__all__ = ["DEFAULT_LEVEL", "FILTERS", "VARIANTS", "build_trials", "report", "run_trial", "train_level",
+           "with_train_level", "write_results"]
 
 FILTERS = ("off", "one-step", "horizon")
+DEFAULT_LEVEL = 1  # the env's random scenes when its kwargs name no level (cbf_gym.envs.UnicycleNavEnv)
 VARIANTS = ("none", "indicator", "correction", "correction+observe", "correction+observe+executed")
 _CURVE_POINTS = 400
+
+
+def train_level(env_kwargs: dict[str, Any] | None) -> int:
+    """The training level that a run's env kwargs name: their ``level``, else the env's default (1).
+
+    Raises:
+        ValueError: If the level is not an integer.
+    """
+    level = (env_kwargs or {}).get("level")
+    if level is None:
+        return DEFAULT_LEVEL
+    if isinstance(level, bool) or not isinstance(level, int):
+        raise ValueError(f"the training level (--env-kwargs level=N) must be an integer, got {level!r}")
+    return level
+
+
+def with_train_level(label: str, env_kwargs: dict[str, Any] | None) -> str:
+    """``label`` with the training level appended, as every record's signal column names it.
+
+    Example:
+        >>> with_train_level("constraint(intervention<=0.10)+observe", {"level": 2})
+        'constraint(intervention<=0.10)+observe,train_level=2'
+        >>> with_train_level("none", {})
+        'none,train_level=1'
+    """
+    return f"{label},train_level={train_level(env_kwargs)}"
+
+
+def _split_label(variant: str) -> tuple[str, str]:
+    """``"residual(clf,0.5)+observe,train_level=1"`` → ``("residual(clf,0.5)+observe", ",train_level=1")``."""
+    depth = 0
+    for i, ch in enumerate(variant):
+        depth += (ch == "(") - (ch == ")")
+        if ch == "," and depth == 0:
+            return variant[:i], variant[i:]
+    return variant, ""
 
 
 def _variant_kwargs(variant: str, indicator: float, correction: float) -> dict[str, Any]:
@@ -85,8 +123,10 @@ def build_trials(
                         **(_variant_kwargs(variant, indicator_penalty, correction_penalty) if filt != "off" else {}))
                     if filt != "off":  # the filter's default has a horizon layer: one-step is horizon 0
                         kw["horizon"] = horizon if filt == "horizon" else 0.0
-                    name = f"{algo}_{filt}_{variant}_s{seed}".replace("+", "-")
-                    trials.append({"name": name, "tags": {"algo": algo, "filter": filt, "variant": variant,
+                    name = f"{algo}_{filt}_{variant}_s{seed}".replace("+", "-")  # as before the level label
+                    trials.append({"name": name, "tags": {"algo": algo, "filter": filt,
+                                                          "variant": with_train_level(variant, env_kwargs),
+                                                          "train_level": train_level(env_kwargs),
                                                           "seed": int(seed)}, "train": kw})
     for policy in baselines:
         for filt in [f for f in filters if f != "off" and not any(f"filter={f}" in n for n in skipped)] or ["one-step"]:
@@ -175,7 +215,8 @@ def _groups(records: Sequence[dict[str, Any]]) -> dict[tuple[str, str, str], lis
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     def key(r: dict[str, Any]) -> tuple[Any, ...]:
         order = FILTERS.index(r["filter"]) if r["filter"] in FILTERS else len(FILTERS)
-        variant = VARIANTS.index(r["variant"]) if r["variant"] in VARIANTS else len(VARIANTS)
+        signals = _split_label(r["variant"])[0]
+        variant = VARIANTS.index(signals) if signals in VARIANTS else len(VARIANTS)
         return ("timesteps" not in r, r["algo"], order, variant, r["variant"], r["seed"])
 
     for r in sorted(records, key=key):
@@ -230,7 +271,7 @@ def _target_lines(records: Sequence[dict[str, Any]]) -> list[str]:
         ev = [r["eval"]["L1/on"] for r in rs]
         succ, coll = np.mean([e["success_rate"] for e in ev]), np.mean([e["collision_rate"] for e in ev])
         inter = np.mean([e["intervention_rate"] for e in ev])
-        base = groups.get((algo, "off", "none"))
+        base = groups.get((algo, "off", "none" + _split_label(variant)[1]))  # unfiltered at the same level
         ratio = "n/a"
         if base:
             off_c = np.mean([r["train_collisions"] for r in base])

@@ -164,7 +164,7 @@ def test_experiment_runner_end_to_end(tmp_path):
     for r in records:
         assert set(r["eval"]) == {"L1/on", "L1/off", "L2/on", "L2/off"}
     text = (tmp_path / "results.md").read_text()
-    assert "| PPO | one-step | correction+observe | 256 | 1 | L2 |" in text and "| random | — |" in text
+    assert "| PPO | one-step | correction+observe,train_level=1 | 256 | 1 | L2 |" in text and "| random | — |" in text
     assert (tmp_path / "learning_curves.png").stat().st_size > 1000
     assert (tmp_path / "intervention_rate.png").is_file()
     # a rerun keeps finished trials (serial runner): nothing is retrained
@@ -184,6 +184,23 @@ def test_build_trials_skips_what_cannot_run():
     assert "sac_off_correction-observe-executed_s0" not in names  # signals need the filter
     with pytest.raises(ValueError, match="unknown filter settings"):
         build_trials(["ppo"], ["two-step"], ["none"], [0], {"ppo": 1})
+
+
+def test_build_trials_label_the_training_level():
+    from agents.experiment import build_trials
+
+    def tags(**kw):
+        return [t["tags"] for t in build_trials(["ppo"], ["off", "one-step"], ["none", "correction"], [0],
+                                                {"ppo": 10}, baselines=[], **kw)[0]]
+
+    level2 = tags(env_kwargs={"level": 2, "max_episode_steps": 40})
+    assert [t["variant"] for t in level2] == ["none,train_level=2", "none,train_level=2",
+                                              "correction,train_level=2"]
+    assert {t["train_level"] for t in level2} == {2}
+    assert {t["variant"].rsplit(",", 1)[1] for t in tags(env_kwargs={})} == {"train_level=1"}  # the env's default
+    assert {t["train_level"] for t in tags()} == {1}
+    with pytest.raises(ValueError, match=r"--env-kwargs level=N\) must be an integer, got 'two'"):
+        tags(env_kwargs={"level": "two"})
     with pytest.raises(ValueError, match="no --timesteps"):
         build_trials(["td3"], ["off"], ["none"], [0], {"ppo": 1})
 

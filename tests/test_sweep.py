@@ -32,8 +32,8 @@ def test_two_trial_sweep_on_local_ray_writes_the_table_and_resumes(tmp_path, cap
         assert set(rec["eval"]) == {"L1/on", "L1/off"} and rec["timesteps"] == 256
         assert rec["train_kwargs"]["correction_penalty"] in (0.0, 0.5)
     table = (out / "results.md").read_text()
-    assert "| PPO | one-step | none | 256 | 1 | L1 |" in table
-    assert "| PPO | one-step | correction(k=0.5) | 256 | 1 | L1 |" in table
+    assert "| PPO | one-step | none,train_level=1 | 256 | 1 | L1 |" in table
+    assert "| PPO | one-step | correction(k=0.5),train_level=1 | 256 | 1 | L1 |" in table
     assert json.loads((out / "results.json").read_text())["records"]
     assert (out / "learning_curves.png").stat().st_size > 1000
     # the same command again resumes the finished Ray experiment: nothing is retrained
@@ -48,10 +48,22 @@ def test_grid_trials_skip_rejected_combinations():
     trials, skipped = grid_trials({"algo": "ppo", "env_id": "cbf_gym/UnicycleNav-v0", "timesteps": 10},
                                   {"filtered": [True, False], "observe_filter": [False, True]})
     assert len(trials) == 3 and len(skipped) == 1 and "need the filter" in skipped[0]
-    assert [t["tags"]["variant"] for t in trials] == ["none", "observe", "none"]
+    assert [t["tags"]["variant"] for t in trials] == ["none,train_level=1", "observe,train_level=1",
+                                                      "none,train_level=1"]  # no level given: the env's default
+    assert [t["name"] for t in trials] == ["ppo_horizon_none_s0", "ppo_horizon_observe_s0", "ppo_off_none_s0"]
     assert {t["tags"]["filter"] for t in trials} == {"horizon", "off"}  # no horizon given: the default layer
     with pytest.raises(ValueError, match="non-empty list"):
         grid_trials({"algo": "ppo"}, {"seed": 3})
+
+
+def test_grid_labels_name_the_training_level_of_the_base_or_the_axis():
+    base = {"algo": "ppo", "env_id": "cbf_gym/UnicycleNav-v0", "filtered": False, "timesteps": 10,
+            "env_kwargs": {"level": 2}}
+    trials, _ = grid_trials(base, {"seed": [0]})
+    assert [(t["tags"]["variant"], t["tags"]["train_level"]) for t in trials] == [("none,train_level=2", 2)]
+    trials, _ = grid_trials(base, {"train_level": [1, 3]})  # the axis overrides the base's level, labelled once
+    assert [(t["tags"]["variant"], t["tags"]["train_level"]) for t in trials] == [
+        ("none,train_level=1", 1), ("none,train_level=3", 3)]
 
 
 def test_config_errors_are_clear(tmp_path):
