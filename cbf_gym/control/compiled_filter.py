@@ -36,6 +36,15 @@ def _feasible(wa0: F64, wa1: F64, wb: F64, cnt: int, px: float, py: float, tol: 
     return True
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def inverse_cholesky(m00: float, m01: float, m11: float) -> tuple[float, float, float]:
+    """L⁻¹ = [[li00, 0], [li10, li11]] of the Cholesky factor of the SPD matrix M = LLᵀ = [[m00, m01], [m01, m11]]."""
+    l11 = math.sqrt(m00)
+    l21 = m01 / l11
+    l22 = math.sqrt(m11 - l21 * l21)
+    return 1.0 / l11, -l21 / (l11 * l22), 1.0 / l22
+
+
 @njit(cache=True, nogil=True, error_model="numpy")  # not inlined: called at three places, compiled once
 def _solve2(a_hat: F64, b_hat: F64, used: B, nr: int, lo0: float, hi0: float, lo1: float, hi1: float, li00: float,
             li10: float, li11: float, q0: float, q1: float, xa0: float, xa1: float, xb: float, extra: bool,
@@ -242,20 +251,15 @@ def onestep_kernel(robot: F64, goal: F64, positions: F64, velocities: F64, radii
             gv = gamma * (ex * pe0 + ey * pe1 + et * pe2)  # L_fV = 0 (no drift) + γV
             m00, m01, m11 = h00 + 2.0 * q00, h01 + q01 + q10, h11 + 2.0 * q11  # Hessian of ½uᵀHu + (u − u_ref)ᵀQ(…)
             b00, b01, b11 = m00 + 2.0 * pw * lgv0 * lgv0, m01 + 2.0 * pw * lgv0 * lgv1, m11 + 2.0 * pw * lgv1 * lgv1
-            l11 = math.sqrt(b00)
-            l21 = b01 / l11
-            l22 = math.sqrt(b11 - l21 * l21)
-            found, ux, uy = _solve2(a_hat[e], b_hat[e], used[e], nr, lo0, hi0, lo1, hi1, 1.0 / l11,
-                                    -l21 / (l11 * l22), 1.0 / l22, q0 + 2.0 * pw * gv * lgv0,
+            b_li00, b_li10, b_li11 = inverse_cholesky(b00, b01, b11)
+            found, ux, uy = _solve2(a_hat[e], b_hat[e], used[e], nr, lo0, hi0, lo1, hi1, b_li00, b_li10, b_li11,
+                                    q0 + 2.0 * pw * gv * lgv0,
                                     q1 + 2.0 * pw * gv * lgv1, 0.0, 0.0, 0.0, not clf, tol, tiny, wa0, wa1, wb)
             g = lgv0 * ux + lgv1 * uy + gv
             if found and g < 0.0:  # the CLF holds with δ = 0 nearby: the optimum keeps g ≤ 0
-                l11 = math.sqrt(m00)
-                l21 = m01 / l11
-                l22 = math.sqrt(m11 - l21 * l21)
-                found, ux, uy = _solve2(a_hat[e], b_hat[e], used[e], nr, lo0, hi0, lo1, hi1, 1.0 / l11,
-                                        -l21 / (l11 * l22), 1.0 / l22, q0, q1, -lgv0, -lgv1, gv, clf, tol, tiny,
-                                        wa0, wa1, wb)
+                a_li00, a_li10, a_li11 = inverse_cholesky(m00, m01, m11)
+                found, ux, uy = _solve2(a_hat[e], b_hat[e], used[e], nr, lo0, hi0, lo1, hi1, a_li00, a_li10,
+                                        a_li11, q0, q1, -lgv0, -lgv1, gv, clf, tol, tiny, wa0, wa1, wb)
                 g = 0.0
             delta[e] = max(g, 0.0)
         ok[e] = found

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cbf_gym.control.compiled_filter import inverse_cholesky
 from cbf_gym.params import (
     ACTIVE_TOL,
     FALLBACK_REG,
@@ -99,16 +100,13 @@ def filter_consts(params: Params, lookahead: float, margin: float = 0.0, sampled
     """
     r, c = params.robot, params.controller
     Q = c.Q  # validated by ControllerParams: finite, symmetric, positive definite
-    P = 2.0 * Q
-    l11 = math.sqrt(P[0, 0])
-    l21 = P[1, 0] / l11
-    l22 = math.sqrt(P[1, 1] - l21 * l21)
+    li00, li10, li11 = inverse_cholesky(2.0 * float(Q[0, 0]), 2.0 * float(Q[1, 0]), 2.0 * float(Q[1, 1]))  # P = 2Q
     speed, accel = point_bounds(lookahead, r.v_max, r.omega_max)
     return _record(FILTER_CONSTS, lookahead=lookahead, radius=r.radius + margin, point_speed=speed,
                    point_accel=accel, dt=params.sim.dt, alpha=c.alpha, sampled=bool(sampled_data), v_max=r.v_max,
                    omega_max=r.omega_max, feas_tol=FEAS_TOL, tiny=TINY_PIVOT, redundant=REDUNDANT_MARGIN,
                    tiny_gradient=TINY_GRADIENT, shortcut_margin=SHORTCUT_MARGIN, active_tol=ACTIVE_TOL,
-                   fallback_reg=FALLBACK_REG, li00=1.0 / l11, li10=-l21 / (l11 * l22), li11=1.0 / l22,
+                   fallback_reg=FALLBACK_REG, li00=li00, li10=li10, li11=li11,
                    q00=Q[0, 0], q01=Q[0, 1], q10=Q[1, 0], q11=Q[1, 1], clf=bool(clf), gamma=c.gamma,
                    slack_weight=c.slack_weight, h00=c.H[0, 0], h01=c.H[0, 1], h11=c.H[1, 1], p00=c.P[0, 0],
                    p01=c.P[0, 1], p02=c.P[0, 2], p11=c.P[1, 1], p12=c.P[1, 2], p22=c.P[2, 2])

@@ -124,7 +124,7 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
         arena = self.source.arena
         self._box = None if arena is None else tuple(float(a) for a in arena)
         self._walls = None if arena is None else Walls.box(*arena)
-        self._wall_views: tuple[NDArray[Any], ...] | None = None  # engine_view's walls, built once per N
+        self._wall_views: tuple[NDArray[Any], ...] | None = None  # engine_view's walls, built once
         m = len(self.source.fixed.obstacles) if self.source.fixed is not None else self.source.config.n_obstacles  # type: ignore[union-attr]
         self._motion = BatchedMotion(n, m, self._dt)
         fixed = self.source.fixed
@@ -333,12 +333,7 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
         speeds, boxes, rebound = self._hints.frozen_copies()
         pos = m.z.view(np.float64).reshape(n, m.m, 2).copy()
         vel = m.vz.view(np.float64).reshape(n, m.m, 2).copy()
-        if self._walls is None:
-            normals, offsets, wmask = np.zeros((n, 0, 2)), np.zeros((n, 0)), np.zeros((n, 0), dtype=bool)
-        else:
-            normals = np.broadcast_to(self._walls.normals, (n, 4, 2)).copy()
-            offsets = np.broadcast_to(self._walls.offsets, (n, 4)).copy()
-            wmask = np.ones((n, 4), dtype=bool)
+        normals, offsets, wmask = self._wall_arrays()
         return SafetyBatch(
             time=_frozen(self.steps * self._dt), robot=_frozen(self.pose.copy()), goal=_frozen(self.goal.copy()),
             robot_radius=self._r, lookahead=self._l, obstacle_positions=_frozen(pos),
@@ -347,6 +342,14 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
             wall_normals=_frozen(normals), wall_offsets=_frozen(offsets), wall_mask=_frozen(wmask),
             v_max=self._v_max, omega_max=self._w_max, dt=self._dt,
             obstacle_speeds=speeds, obstacle_boxes=boxes, obstacle_rebound=rebound)
+
+    def _wall_arrays(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+        """Every world's walls as fresh (N, W, 2) normals, (N, W) offsets and (N, W) mask (W = 4, or 0 without)."""
+        n = self.num_envs
+        if self._walls is None:
+            return np.zeros((n, 0, 2)), np.zeros((n, 0)), np.zeros((n, 0), dtype=bool)
+        return (np.broadcast_to(self._walls.normals, (n, 4, 2)).copy(),
+                np.broadcast_to(self._walls.offsets, (n, 4)).copy(), np.ones((n, 4), dtype=bool))
 
     def engine_view(self) -> WorldsView:
         """The N worlds as the filter engine reads them: read-only views of the live arrays, without copies.
@@ -358,13 +361,8 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
             raise gym.error.ResetNeeded("call reset() before using the environment")
         m, n = self._motion, self.num_envs
         walls = self._wall_views
-        if walls is None or walls[0].shape[0] != n:
-            if self._walls is None:
-                walls = (np.zeros((n, 0, 2)), np.zeros((n, 0)), np.zeros((n, 0), dtype=bool))
-            else:
-                walls = (np.broadcast_to(self._walls.normals, (n, 4, 2)).copy(),
-                         np.broadcast_to(self._walls.offsets, (n, 4)).copy(), np.ones((n, 4), dtype=bool))
-            walls = self._wall_views = tuple(_frozen(w) for w in walls)
+        if walls is None:
+            walls = self._wall_views = tuple(_frozen(w) for w in self._wall_arrays())
         return WorldsView(_frozen(self.pose.view()), _frozen(self.goal.view()),
                           _frozen(m.z.view(np.float64).reshape(n, m.m, 2)),
                           _frozen(m.vz.view(np.float64).reshape(n, m.m, 2)), _frozen(m.radii.view()),
