@@ -202,7 +202,7 @@ def time_assembly(ctrl: CLFCBFQP, steps: Sequence[Step], repeats: int) -> dict[s
     try:
         for s in steps:
             def terms(s: Step = s) -> tuple[object, object]:
-                return ctrl.barriers(s.state, s.positions, s.velocities, s.radii), ctrl.clf.evaluate(
+                return ctrl.barriers(s.state, s.positions, s.velocities, s.radii), ctrl.clf_terms(
                     s.state, s.goal)
 
             bar, clf = terms()

@@ -133,7 +133,7 @@ def test_gym_only_where_allowed_and_nothing_imports_agents() -> None:
 
 def test_the_graph_sees_known_edges() -> None:
     # guards the walker itself: a test that finds no edges would pass vacuously
-    assert "cbf_gym.core.dynamics" in GRAPH["cbf_gym.core.certificates"]
+    assert "cbf_gym.control.rows" in GRAPH["cbf_gym.control.controllers"]
     assert "cbf_gym.viz.rendering" in GRAPH["cbf_gym.envs.render_host"]  # a lazy import
     assert "cbf_gym.wrappers" in GRAPH["cbf_gym"]
     assert "agents.trials" in GRAPH["agents.sweep"]

@@ -8,9 +8,8 @@ OSQP's answers to the *same* rows. With the paper's relaxed CLF row (``consts.cl
 for the row δ ≥ g(u) = L_gV·u + γV with δ free, δ* = max(g(u), 0), and the 3-variable QP's optimum is the answer of
 min f(u) + p·g(u)² (when g ≥ 0 there) or else of min f(u) s.t. g(u) ≤ 0 — two 2-variable projections in per-world
 metrics. Worlds whose QP is infeasible are listed for the caller's maximin fallback
-(:mod:`cbf_gym.control.compiled_fallback`). The numpy oracle is ``tests/oracles/batched_filter.py``. One more copy of
-the rows lives in production: :class:`~cbf_gym.CLFCBFQP` (numpy), which an explicit ``backend=``, ``simulate`` and the
-HOCBF use; tests keep the two equal.
+(:mod:`cbf_gym.control.compiled_fallback`). The rows and the CLF's terms are :mod:`cbf_gym.control.rows`' (the
+ones :class:`~cbf_gym.CLFCBFQP` hands daqp and OSQP); the numpy oracle is ``tests/oracles/batched_filter.py``.
 """
 
 from __future__ import annotations
@@ -20,6 +19,8 @@ import math
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
+
+from cbf_gym.control.rows import clf_terms, world_rows
 
 __all__ = ["filter_kernel", "onestep_kernel"]
 
@@ -156,76 +157,32 @@ def onestep_kernel(robot: F64, goal: F64, positions: F64, velocities: F64, radii
         The number of worlds whose QP is infeasible and that need the caller's fallback (listed in ``bad``).
     """
     kc = consts[0]
-    lk, rad, speed, accel, dt, alpha, sampled = kc.lookahead, kc.radius, kc.point_speed, kc.point_accel, kc.dt, \
-        kc.alpha, kc.sampled
-    vmax, wmax, tol, tiny, red = kc.v_max, kc.omega_max, kc.feas_tol, kc.tiny, kc.redundant
-    tgrad, smargin, atol = kc.tiny_gradient, kc.shortcut_margin, kc.active_tol
+    vmax, wmax, tol, tiny = kc.v_max, kc.omega_max, kc.feas_tol, kc.tiny
+    smargin, atol = kc.shortcut_margin, kc.active_tol
     q00, q01, q10, q11 = kc.q00, kc.q01, kc.q10, kc.q11
     li00, li10, li11 = kc.li00, kc.li10, kc.li11  # L⁻¹ = [[li00, 0], [li10, li11]] of P = 2Q = LLᵀ
     clf, gamma, pw = kc.clf, kc.gamma, kc.slack_weight
     h00, h01, h11 = kc.h00, kc.h01, kc.h11
-    p00, p01, p02, p11, p12, p22 = kc.p00, kc.p01, kc.p02, kc.p11, kc.p12, kc.p22
     n, m = radii.shape
     nw = wall_offsets.shape[1]
     nr = m + nw
-    inv = 1.0 / dt - alpha
     lo0, hi0, lo1, hi1 = -vmax, vmax, -wmax, wmax
-    mid0, mid1 = 0.5 * (lo0 + hi0), 0.5 * (lo1 + hi1)
-    half0, half1 = 0.5 * (hi0 - lo0), 0.5 * (hi1 - lo1)
-    # per-world scratch: the QP's rows in w = Lᵀu (barrier rows, the box, the CLF's), normalised
+    # per-world scratch: the raw row terms; the QP's rows in w = Lᵀu (barrier rows, the box, the CLF's), normalised
+    terms = np.empty((nr, 5))
     wa0 = np.empty(nr + 5)
     wa1 = np.empty(nr + 5)
     wb = np.empty(nr + 5)
     for e in range(n):
-        th = robot[e, 2]
-        c = math.cos(th)
-        s = math.sin(th)
-        cx = robot[e, 0] + lk * c
-        cy = robot[e, 1] + lk * s
-        ls, lc = -lk * s, lk * c
-        hmin = math.inf
+        x, y, th = robot[e, 0], robot[e, 1], robot[e, 2]
+        hmin = world_rows(kc, x, y, th, positions[e], velocities[e], radii[e], obstacle_mask[e], wall_normals[e],
+                          wall_offsets[e], wall_mask[e], terms, a_hat[e], b_hat[e], used[e])
         v0, w0 = u_ref[e, 0], u_ref[e, 1]
         safe_ok = not clf and lo0 <= v0 <= hi0 and lo1 <= w0 <= hi1  # the CLF objective is not the proposal's
         for j in range(nr):
-            if j < m:
-                safe = radii[e, j] + rad
-                vx, vy = velocities[e, j, 0], velocities[e, j, 1]
-                dx = cx - positions[e, j, 0]
-                dy = cy - positions[e, j, 1]
-                h = dx * dx + dy * dy - safe * safe
-                dhdt = -2.0 * (dx * vx + dy * vy)
-                gx, gy = 2.0 * dx, 2.0 * dy
-                k = (math.sqrt(max(h + safe * safe, 0.0)) + (speed + math.hypot(vx, vy)) * dt) * accel
-                real = obstacle_mask[e, j]
-            else:
-                nx, ny = wall_normals[e, j - m, 0], wall_normals[e, j - m, 1]
-                gx, gy = -nx, -ny
-                h = wall_offsets[e, j - m] - (nx * cx + ny * cy) - rad
-                dhdt = 0.0
-                k = 0.5 * accel
-                real = wall_mask[e, j - m]
-            lfh = 0.0
-            if sampled:
-                eps = k * dt - h * inv
-                lfh = 0.0 - max(eps, 0.0)
-            av = gx * c + gy * s
-            aw = gx * ls + gy * lc
-            b = lfh + dhdt
-            b += alpha * h
-            sc = 1.0 / max(math.sqrt(av * av + aw * aw), tgrad)
-            av *= sc
-            aw *= sc
-            b *= -sc
-            a_hat[e, j, 0] = av
-            a_hat[e, j, 1] = aw
-            b_hat[e, j] = b
-            box_min = av * mid0 + aw * mid1 - (abs(av) * half0 + abs(aw) * half1)
-            used[e, j] = real and box_min < b + red
             active[e, j] = False
-            if real:
-                hmin = min(hmin, h)
-                if not av * v0 + aw * w0 - b >= smargin:
-                    safe_ok = False
+            real = obstacle_mask[e, j] if j < m else wall_mask[e, j - m]
+            if safe_ok and real and not a_hat[e, j, 0] * v0 + a_hat[e, j, 1] * w0 - b_hat[e, j] >= smargin:
+                safe_ok = False
         min_h[e] = hmin
         shortcut[e] = safe_ok
         delta[e] = 0.0
@@ -242,13 +199,8 @@ def onestep_kernel(robot: F64, goal: F64, positions: F64, velocities: F64, radii
             # the CLF row δ ≥ g(u) = L_gV·u + γV with δ free: δ* = max(g(u), 0), so the QP is the smaller of two
             # exact 2-variable ones: with p·g(u)² in the objective (the answer if g ≥ 0 there), else with g(u) ≤ 0
             # as a row and δ = 0 (convex and C¹ in u: whichever KKT point is consistent is the optimum)
-            ex, ey = robot[e, 0] - goal[e, 0], robot[e, 1] - goal[e, 1]
-            et = (th - goal[e, 2] + math.pi) % (2.0 * math.pi) - math.pi
-            pe0 = p00 * ex + p01 * ey + p02 * et
-            pe1 = p01 * ex + p11 * ey + p12 * et
-            pe2 = p02 * ex + p12 * ey + p22 * et
-            lgv0, lgv1 = 2.0 * (pe0 * c + pe1 * s), 2.0 * pe2
-            gv = gamma * (ex * pe0 + ey * pe1 + et * pe2)  # L_fV = 0 (no drift) + γV
+            V, lgv0, lgv1 = clf_terms(kc, x, y, th, goal[e, 0], goal[e, 1], goal[e, 2])
+            gv = gamma * V  # L_fV = 0 (no drift) + γV
             m00, m01, m11 = h00 + 2.0 * q00, h01 + q01 + q10, h11 + 2.0 * q11  # Hessian of ½uᵀHu + (u − u_ref)ᵀQ(…)
             b00, b01, b11 = m00 + 2.0 * pw * lgv0 * lgv0, m01 + 2.0 * pw * lgv0 * lgv1, m11 + 2.0 * pw * lgv1 * lgv1
             b_li00, b_li10, b_li11 = inverse_cholesky(b00, b01, b11)

@@ -1,7 +1,9 @@
-"""Controllers built on the CLF-CBF-QP: the paper's controller and the CLF-only nominal controller.
+"""The paper's CLF-CBF-QP handed to a solver back end (daqp, OSQP): :class:`CLFCBFQP`.
 
-Pure numpy plus a solver back end; no gym import. Both read the world through plain arrays (the
-same fields as the environment's ``safety_state()``), so they work inside and outside the env.
+Its rows (the CBFs with their sampled-data tightening, and the CLF's terms) come from the engine's compiled
+kernel, :func:`cbf_gym.control.rows.rows_kernel` (one implementation, the one the safety filter's exact QP solves);
+only the HOCBF of Remark 3, which the engine does not run, is computed here in numpy. No gym import: it reads the
+world through plain arrays (the same fields as the environment's ``safety_state()``), inside and outside the env.
 """
 
 from __future__ import annotations
@@ -11,15 +13,9 @@ import time
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cbf_gym.control.kernel_consts import point_bounds
-from cbf_gym.core.certificates import (
-    BarrierTerms,
-    QuadraticCLF,
-    Walls,
-    hocbf_fixed_speed,
-    point_barriers,
-    wall_cbf,
-)
+from cbf_gym.control.kernel_consts import filter_consts
+from cbf_gym.control.rows import rows_kernel
+from cbf_gym.core.certificates import BarrierTerms, Walls, hocbf_fixed_speed
 from cbf_gym.core.qp import QPAssembler, QPProblem
 from cbf_gym.params import BARRIER_KINDS, SHORTCUT_MARGIN, Params
 from cbf_gym.solvers.backends import QPResult, QPSolver, SolveStatus, make_solver
@@ -82,7 +78,6 @@ class CLFCBFQP:
         self.use_clf = bool(clf)
         self.margin = float(margin)
         c = self.params.controller
-        self.clf = QuadraticCLF(c.P)
         self.assembler = QPAssembler(
             c.H if self.use_clf else None, c.Q, c.slack_weight,
             max_barriers or self.params.solver.max_barriers,
@@ -99,9 +94,11 @@ class CLFCBFQP:
         if sampled_data and barrier == "hocbf":
             raise ValueError("sampled_data tightening is defined for the rear_axle and traditional barriers")
         self.sampled_data = bool(sampled_data)
+        # the kernel's constants: the rows' point, margin and tightening (the HOCBF takes only its walls there)
         point = r.lookahead if barrier == "rear_axle" else 0.0
-        # bounds on the controlled point's speed [m/s] and acceleration [m/s²] under a held (v, ω)
-        self._point_speed, self._point_accel = point_bounds(point, r.v_max, r.omega_max)
+        self._consts = filter_consts(self.params, point, self.margin, self.sampled_data and barrier != "hocbf",
+                                     self.use_clf)
+        self._buf: dict[tuple[int, int], tuple[NDArray[np.float64] | NDArray[np.bool_], ...]] = {}
 
     @property
     def max_barriers(self) -> int:
@@ -112,67 +109,65 @@ class CLFCBFQP:
         """Forget solver warm starts."""
         self.solver.reset()
 
+    def _rows(self, state: NDArray[np.float64], goal: NDArray[np.float64] | None, positions: NDArray[np.float64],
+              velocities: NDArray[np.float64], radii: NDArray[np.float64],
+              walls: Walls | None) -> tuple[NDArray[np.float64], ...]:
+        """The kernel's rows of one world: ``(terms (R, 5), a_hat (R, 2), b_hat (R,), used (R,), clf (3,))``.
+
+        The inputs are copied into reused buffers of one dtype and layout (one compiled signature); with the HOCBF
+        only the walls go through the kernel. ``clf`` holds (V, L_gV) when ``goal`` is given.
+        """
+        m = 0 if self.barrier == "hocbf" else positions.shape[0]
+        w = 0 if walls is None else len(walls)
+        buf = self._buf.get((m, w))
+        if buf is None:
+            buf = self._buf[(m, w)] = (
+                np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, m, 2)), np.zeros((1, m, 2)), np.zeros((1, m)),
+                np.ones((1, m), dtype=np.bool_), np.zeros((1, w, 2)), np.zeros((1, w)), np.ones((1, w), dtype=np.bool_),
+                np.empty((1, m + w, 5)), np.empty((1, m + w, 2)), np.empty((1, m + w)),
+                np.empty((1, m + w), dtype=np.bool_), np.empty(1), np.zeros((1, 3)))
+        robot, g, pos, vel, rad, omask, normals, offsets, wmask, terms, a_hat, b_hat, used, min_h, clf = buf
+        robot[0] = state
+        if goal is not None:
+            g[0] = goal
+        if m:
+            pos[0], vel[0], rad[0] = positions, velocities, radii
+        if w:
+            assert walls is not None
+            normals[0], offsets[0] = walls.normals, walls.offsets
+        rows_kernel(robot, g, pos, vel, rad, omask, normals, offsets, wmask, self._consts, goal is not None, terms,
+                    a_hat, b_hat, used, min_h, clf)
+        return terms[0], a_hat[0], b_hat[0], used[0], clf[0]
+
     def barriers(
         self,
-        state: NDArray[np.float64],
-        positions: NDArray[np.float64],
-        velocities: NDArray[np.float64],
-        radii: NDArray[np.float64],
+        state: ArrayLike,
+        positions: ArrayLike,
+        velocities: ArrayLike,
+        radii: ArrayLike,
         walls: Walls | None = None,
     ) -> BarrierTerms:
-        """Barrier terms of every obstacle (then every wall) for this controller's CBF kind."""
-        r = self.params.robot
-        safe = radii + (r.radius + self.margin)
-        if self.barrier == "hocbf":
-            terms = hocbf_fixed_speed(state, self.params.controller.hocbf_speed,
-                                      self.params.controller.alpha, positions, velocities, safe)
-            if walls is not None and len(walls):
-                terms = BarrierTerms.concatenate(
-                    terms, wall_cbf(state, 0.0, walls.normals, walls.offsets, r.radius + self.margin))
-            return terms
-        lookahead = r.lookahead if self.barrier == "rear_axle" else 0.0
-        if walls is None:
-            terms = point_barriers(state, lookahead, positions, velocities, safe)
-        else:
-            terms = point_barriers(state, lookahead, positions, velocities, safe, walls.normals, walls.offsets,
-                                   r.radius + self.margin)
-        if not self.sampled_data:
-            return terms
-        eps = self.tightening(terms.h, velocities, safe)
-        return BarrierTerms(h=terms.h, Lfh=terms.Lfh - eps, Lgh=terms.Lgh, dhdt=terms.dhdt)
+        """Barrier terms of every obstacle (then every wall) for this controller's CBF kind.
 
-    def tightening(
-        self, h: NDArray[np.float64], velocities: NDArray[np.float64], safe_radii: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
-        """Per-row tightening ε_i of the sampled-data CBF condition.
-
-        With u held over Δt and obstacles at constant velocity, h(t₀ + τ) ≥ h₀ + ḣ₀τ − kτ², where
-        k = ‖Δ‖_max·a for a circle (h = ‖Δ‖² − r², ‖Δ‖_max = ‖Δ(t₀)‖ + (point speed + obstacle speed)·Δt)
-        and k = ½a for a wall (h linear in the point), a = ω_max·√(v_max² + l²ω_max²) bounding the
-        controlled point's acceleration. That lower bound is concave in τ, so it stays ≥ 0 on [0, Δt]
-        if it is at τ = Δt; with ḣ₀ ≥ −αh₀ + ε this holds for ε = max(0, k·Δt − h₀·(1/Δt − α)). Far from
-        the boundary ε is 0; at the boundary it asks the robot to move away just fast enough, and a
-        policy that keeps pushing settles about k·Δt² inside its barrier, never through it.
-
-        Args:
-            h: Barrier values h₀, obstacles first then walls.
-            velocities: Obstacle velocities (N, 2) [m/s].
-            safe_radii: Obstacle safe radii (N,) [m].
-
-        Returns:
-            ε per row [m²/s for circles, m/s for walls].
+        With ``sampled_data`` the tightening is inside ``Lfh`` (L_f h − ε). New arrays, the kernel's values.
         """
-        dt = self.params.sim.dt
-        alpha = self.params.controller.alpha
-        n = safe_radii.shape[0]
-        k = np.full(h.shape[0], 0.5 * self._point_accel)
-        if n:
-            dist = np.sqrt(np.maximum(h[:n] + safe_radii * safe_radii, 0.0))
-            reach = dist + (self._point_speed + np.hypot(velocities[:, 0], velocities[:, 1])) * dt
-            k[:n] = reach * self._point_accel
-        eps = k * dt - h * (1.0 / dt - alpha)
-        np.maximum(eps, 0.0, out=eps)
-        return eps
+        state, positions, velocities, radii = _world(state, positions, velocities, radii)
+        terms = self._rows(state, None, positions, velocities, radii, walls)[0]
+        out = BarrierTerms(h=terms[:, 0].copy(), Lfh=terms[:, 1].copy(), Lgh=terms[:, 2:4].copy(),
+                           dhdt=terms[:, 4].copy())
+        if self.barrier != "hocbf":
+            return out
+        c = self.params.controller
+        return BarrierTerms.concatenate(
+            hocbf_fixed_speed(state, c.hocbf_speed, c.alpha, positions, velocities,
+                              radii + (self.params.robot.radius + self.margin)), out)
+
+    def clf_terms(self, state: ArrayLike, goal: ArrayLike) -> tuple[float, float, NDArray[np.float64]]:
+        """The CLF's ``(V, L_fV, L_gV)`` at ``state`` for ``goal`` (L_fV = 0: no drift), the kernel's values."""
+        state = np.asarray(state, dtype=np.float64).reshape(3)
+        clf = self._rows(state, np.asarray(goal, dtype=np.float64).reshape(3), np.zeros((0, 2)), np.zeros((0, 2)),
+                         np.zeros(0), None)[4]
+        return float(clf[0]), 0.0, clf[1:3].copy()
 
     def solve(
         self,
@@ -198,45 +193,57 @@ class CLFCBFQP:
         Returns:
             The solver's :class:`QPResult`; ``u`` is NaN unless ``ok``.
         """
-        state = np.asarray(state, dtype=np.float64)
-        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-        velocities = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
-        radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+        state, positions, velocities, radii = _world(state, positions, velocities, radii)
         n_total = positions.shape[0] + (len(walls) if walls is not None else 0)
         if n_total > self.max_barriers:
             raise ValueError(
                 f"{n_total} obstacles and walls exceed max_barriers={self.max_barriers}; "
                 "raise SolverParams.max_barriers"
             )
-        terms = self.barriers(state, positions, velocities, radii, walls)
+        goal = np.asarray(goal, dtype=np.float64).reshape(3) if self.use_clf else None
+        terms, a_hat, b_hat, used, clf_row = self._rows(state, goal, positions, velocities, radii, walls)
         u_ref = np.asarray(u_ref, dtype=np.float64)
-        if self.shortcut:
-            result = self._already_safe(terms, u_ref)
-            if result is not None:
-                self.last_problem = None
-                return result
-        clf = None
-        if self.use_clf:
-            clf = self.clf.evaluate(state, np.asarray(goal, dtype=np.float64))
-        problem = self.assembler.assemble(
-            u_ref, clf, terms, self.params.controller.alpha, self._u_lo, self._u_hi,
-            gamma=self.params.controller.gamma,
-        )
+        clf = (float(clf_row[0]), 0.0, clf_row[1:3]) if self.use_clf else None
+        c = self.params.controller
+        if self.barrier == "hocbf":
+            problem = self.assembler.assemble(u_ref, clf, self.barriers(state, positions, velocities, radii, walls),
+                                              c.alpha, self._u_lo, self._u_hi, gamma=c.gamma)
+        else:
+            if self.shortcut:
+                result = self._already_safe(a_hat, b_hat, terms[:, 0], u_ref)
+                if result is not None:
+                    self.last_problem = None
+                    return result
+            problem = self.assembler.assemble_rows(u_ref, clf, a_hat, b_hat, used, terms[:, 0].copy(), self._u_lo,
+                                                   self._u_hi, gamma=c.gamma)
         self.last_problem = problem
         return self.solver.solve(problem)
 
-    def _already_safe(self, terms: BarrierTerms, u_ref: NDArray[np.float64]) -> QPResult | None:
+    def _already_safe(self, a_hat: NDArray[np.float64], b_hat: NDArray[np.float64], h: NDArray[np.float64],
+                      u_ref: NDArray[np.float64]) -> QPResult | None:
         """``u_ref`` as the exact answer if it satisfies every barrier row and the box, else ``None``."""
         t0 = time.perf_counter()
         if not (np.all(u_ref >= self._u_lo) and np.all(u_ref <= self._u_hi)):
             return None
-        a, b = terms.constraint(self.params.controller.alpha)
-        slack = a @ u_ref - b
-        norm = np.sqrt(np.einsum("ij,ij->i", a, a))
-        np.maximum(norm, 1e-12, out=norm)
-        slack /= norm  # in the units of the normalised QP rows
-        if slack.size and slack.min() < SHORTCUT_MARGIN:
+        if b_hat.size and (a_hat @ u_ref - b_hat).min() < SHORTCUT_MARGIN:  # in the units of the normalised rows
             return None
-        return QPResult(u=u_ref.copy(), delta=0.0, status=SolveStatus.SOLVED, active=(), h=terms.h, iterations=0,
+        return QPResult(u=u_ref.copy(), delta=0.0, status=SolveStatus.SOLVED, active=(), h=h.copy(), iterations=0,
                         solve_time=time.perf_counter() - t0, objective=0.0, violation=0.0)
 
+
+def _world(state: ArrayLike, positions: ArrayLike, velocities: ArrayLike,
+           radii: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+    """One world's arrays as float64: pose (3,), centres and velocities (M, 2), radii (M,).
+
+    Raises:
+        ValueError: A pose that is not 3 numbers, or arrays of different obstacle counts (naming the field).
+    """
+    out = (np.asarray(state, dtype=np.float64).reshape(-1), np.asarray(positions, dtype=np.float64).reshape(-1, 2),
+           np.asarray(velocities, dtype=np.float64).reshape(-1, 2), np.asarray(radii, dtype=np.float64).reshape(-1))
+    if out[0].shape != (3,):
+        raise ValueError(f"state must be a pose (x, y, θ), got {out[0].shape[0]} numbers")
+    m = out[1].shape[0]
+    for name, arr in (("velocities", out[2]), ("radii", out[3])):
+        if arr.shape[0] != m:
+            raise ValueError(f"{name} must describe the {m} obstacles of positions, got {arr.shape[0]}")
+    return out

@@ -183,7 +183,10 @@ class QPAssembler:
         u_upper: NDArray[np.float64],
         gamma: float = 0.0,
     ) -> QPProblem:
-        """Write one instance into the reused buffers and return them.
+        """Write one instance from raw barrier terms (normalised here) into the reused buffers and return them.
+
+        The engine's barriers come normalised from its kernel (:meth:`assemble_rows`); this path is for terms
+        computed elsewhere (the HOCBF of Remark 3, a user's barrier).
 
         Args:
             u_ref: The control the objective tracks (the paper's previous control, or a policy's
@@ -198,8 +201,50 @@ class QPAssembler:
         Returns:
             The assembler's :class:`QPProblem` (overwritten by the next call; ``copy()`` to keep it).
         """
+        a = barriers.Lgh
+        b = barriers.Lfh + barriers.dhdt
+        b += alpha * barriers.h
+        scale = np.sqrt(np.einsum("ij,ij->i", a, a))
+        np.maximum(scale, TINY_GRADIENT, out=scale)
+        np.divide(1.0, scale, out=scale)
+        a_hat = a * scale[:, None]
+        b *= -scale  # b̂ = −(L_f h + ∂h/∂t + α h)/‖L_g h‖
+        # Smallest value â·u takes on the box: a row the whole box satisfies is redundant.
+        mid = 0.5 * (u_lower + u_upper)
+        half = 0.5 * (u_upper - u_lower)
+        used = a_hat @ mid - np.abs(a_hat) @ half < b + REDUNDANT_MARGIN
+        return self.assemble_rows(u_ref, clf, a_hat, b, used, barriers.h, u_lower, u_upper, gamma)
+
+    def assemble_rows(
+        self,
+        u_ref: NDArray[np.float64],
+        clf: tuple[float, float, NDArray[np.float64]] | None,
+        a_hat: NDArray[np.float64],
+        b_hat: NDArray[np.float64],
+        used: NDArray[np.bool_],
+        h: NDArray[np.float64],
+        u_lower: NDArray[np.float64],
+        u_upper: NDArray[np.float64],
+        gamma: float = 0.0,
+    ) -> QPProblem:
+        """Write one instance from normalised rows ``â·u ≥ b̂`` (the engine's, :func:`cbf_gym.control.rows.rows_kernel`).
+
+        Args:
+            u_ref: The tracked control [m/s, rad/s].
+            clf: ``(V, L_fV, L_gV)`` for the CLF row, or ``None`` to disable it.
+            a_hat: Normalised rows (B, 2), B at most ``max_barriers``.
+            b_hat: Their right-hand sides (B,).
+            used: Rows handed to the solver (B,); the others get l = −∞ (no constraint).
+            h: The rows' barrier values (B,), kept as ``barrier_values``.
+            u_lower: Lower input bounds (v, ω) [m/s, rad/s].
+            u_upper: Upper input bounds (v, ω) [m/s, rad/s].
+            gamma: CLF class-K gain γ [1/s] (ignored without ``clf``).
+
+        Returns:
+            The assembler's :class:`QPProblem` (overwritten by the next call; ``copy()`` to keep it).
+        """
         lay = self.layout
-        n = len(barriers)
+        n = b_hat.shape[0]
         if n > lay.max_barriers:
             raise ValueError(f"{n} barriers exceed max_barriers={lay.max_barriers}")
         qp = self._problem
@@ -219,23 +264,11 @@ class QPAssembler:
             qp.l[first + n:first + self._prev_n] = -INF
         self._prev_n = n
         if n:
-            a = barriers.Lgh
-            b = barriers.Lfh + barriers.dhdt
-            b += alpha * barriers.h
-            scale = np.sqrt(np.einsum("ij,ij->i", a, a))
-            np.maximum(scale, TINY_GRADIENT, out=scale)
-            np.divide(1.0, scale, out=scale)
-            a_hat = qp.A[first:first + n, 0:2]
-            np.multiply(a, scale[:, None], out=a_hat)
-            b *= -scale  # b̂ = −(L_f h + ∂h/∂t + α h)/‖L_g h‖
-            # Smallest value â·u takes on the box: a row the whole box satisfies is redundant.
-            mid = 0.5 * (u_lower + u_upper)
-            half = 0.5 * (u_upper - u_lower)
-            box_min = a_hat @ mid - np.abs(a_hat) @ half
-            qp.l[first:first + n] = np.where(box_min < b + REDUNDANT_MARGIN, b, -INF)
+            qp.A[first:first + n, 0:2] = a_hat
+            qp.l[first:first + n] = np.where(used, b_hat, -INF)
         box = lay.box_rows
         qp.l[box] = u_lower
         qp.u[box] = u_upper
         qp.n_barriers = n
-        qp.barrier_values = barriers.h
+        qp.barrier_values = h
         return qp

@@ -70,7 +70,7 @@ def simulate(
         res = controller.solve(state, goal, obstacles.positions, obstacles.velocities, obstacles.radii,
                                u_prev)
         u = res.u if res.ok else brake_action()
-        V = controller.clf.value(state, goal)
+        V = controller.clf_terms(state, goal)[0]
         world.step(float(u[0]), float(u[1]), (0.0, 0.0))
         clear.append(world.swept_clearances())
         # the heading as integrated, not wrapped (the trajectory's θ is continuous; the world's is wrapped)

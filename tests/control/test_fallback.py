@@ -3,9 +3,10 @@
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracles.certificates import point_barriers
 from oracles.fallback import maximin_action, worst_condition
 
-from cbf_gym.core.certificates import BarrierTerms, point_barriers
+from cbf_gym.core.certificates import BarrierTerms
 
 U_MAX = np.array([2.0, 1.5])
 NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])

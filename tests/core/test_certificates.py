@@ -1,17 +1,11 @@
-"""Lie derivatives and ∂h/∂t of every certificate against finite differences of the true flow."""
+"""Lie derivatives and ∂h/∂t of every certificate (the numpy oracles, and the HOCBF) against finite differences."""
 
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracles.certificates import QuadraticCLF, point_barriers, rear_axle_cbf, traditional_cbf, wall_cbf
 
-from cbf_gym.core.certificates import (
-    BarrierTerms,
-    QuadraticCLF,
-    hocbf_fixed_speed,
-    rear_axle_cbf,
-    traditional_cbf,
-    wall_cbf,
-)
+from cbf_gym.core.certificates import BarrierTerms, hocbf_fixed_speed
 from cbf_gym.core.dynamics import step_exact
 from cbf_gym.params import ControllerParams
 
@@ -132,8 +126,6 @@ def test_barrier_terms_helpers():
 @settings(max_examples=100, deadline=None)
 @given(x=coord, y=coord, th=heading, n=st.integers(0, 4), walls=st.booleans(), seed=st.integers(0, 2**16))
 def test_point_barriers_equal_the_reference_functions(x, y, th, n, walls, seed):
-    from cbf_gym.core.certificates import point_barriers
-
     rng = np.random.default_rng(seed)
     s = np.array([x, y, th])
     pos, vel, r = rng.uniform(-4, 4, (n, 2)), rng.uniform(-1, 1, (n, 2)), rng.uniform(0.3, 0.9, n)

@@ -2,9 +2,10 @@
 
 import numpy as np
 import pytest
+from oracles.certificates import rear_axle_cbf, traditional_cbf
 
 from cbf_gym.control.controllers import CLFCBFQP
-from cbf_gym.core.certificates import BarrierTerms, Walls, rear_axle_cbf, traditional_cbf
+from cbf_gym.core.certificates import BarrierTerms, Walls
 from cbf_gym.core.qp import QPAssembler, QPLayout
 from cbf_gym.params import ControllerParams
 

@@ -76,7 +76,7 @@ class BatchedCBFQP:
         barrier: ``"rear_axle"`` or ``"traditional"``.
         clf: Add the relaxed CLF row and ½uᵀHu (then no shortcut, as the single controller).
         margin: Extra clearance on every safe radius and on the robot radius for walls [m].
-        sampled_data: Tighten every row for the held control (:meth:`cbf_gym.CLFCBFQP.tightening`).
+        sampled_data: Tighten every row for the held control (``oracles.certificates.tightening``).
         on_infeasible: ``"fallback"`` (maximin, walls hard), ``"brake"`` ((0, 0)) or ``"none"`` (NaN
             inputs left for the caller, e.g. to raise).
         backend: ``"auto"`` (compiled for the pure filter, numpy with the CLF row), ``"compiled"`` (numba;

@@ -1,8 +1,8 @@
 """Barrier terms, sampled-data tightening and QP rows for N worlds × (M obstacles + W walls) in one pass.
 
-Pure numpy, the batched twins of :func:`cbf_gym.core.certificates.point_barriers`,
-:meth:`cbf_gym.CLFCBFQP.tightening`, :meth:`cbf_gym.core.qp.QPAssembler.assemble` (the barrier rows and
-their box-redundancy test) and :class:`cbf_gym.core.certificates.QuadraticCLF`, with the same formulas in
+Pure numpy, the batched twins of ``oracles.certificates.point_barriers``,
+``oracles.certificates.tightening``, :meth:`cbf_gym.core.qp.QPAssembler.assemble` (the barrier rows and
+their box-redundancy test) and ``oracles.certificates.QuadraticCLF``, with the same formulas in
 the same order so that each world's numbers equal the single path's. Rows are laid out obstacles first
 (M columns), then walls (W columns); padded rows (mask ``False``) hold finite junk that every consumer
 masks out.
@@ -118,7 +118,7 @@ def batched_tightening(
     dt: float,
     alpha: float,
 ) -> NDArray[np.float64]:
-    """Per-row tightening ε of the sampled-data CBF condition (:meth:`cbf_gym.CLFCBFQP.tightening`, batched).
+    """Per-row tightening ε of the sampled-data CBF condition (``oracles.certificates.tightening``, batched).
 
     Args:
         h: Barrier values, obstacles then walls, shape (N, M + W).

@@ -60,8 +60,9 @@ def test_backends_match_exact_reference(backend, case):
     ref = ReferenceSolver().solve(ctrl.last_problem)
     if ref.ok and backend == "osqp" and not res.ok:
         # ADMM can stall on near-degenerate QPs (CLF and CBF rows nearly parallel): that must be
-        # reported as a failure, never returned as an answer. daqp (the default) never fails here.
-        assert res.status is SolveStatus.MAX_ITER and np.all(np.isnan(res.u))
+        # reported as a failure (out of iterations, or inaccurate: two nearly coincident obstacles), never returned
+        # as an answer. daqp (the default) never fails here.
+        assert res.status in (SolveStatus.MAX_ITER, SolveStatus.INACCURATE) and np.all(np.isnan(res.u))
         return
     if ref.ok:
         assert res.ok, res.status
