@@ -3,7 +3,7 @@
 The env moves every obstacle with one velocity held over each control step; events (a disc touching a
 wall, the end of a ping-pong segment, the end of a stopping path) land exactly on step ends: a step whose
 nominal travel would pass the event point is shortened, same direction, to end on it, and the next step
-leaves with the new velocity (see :mod:`cbf_gym.world.motion_kernels`). :func:`predict_world` reproduces
+leaves with the new velocity (see :mod:`cbf_gym.world.motion_compiled`). :func:`predict_world` reproduces
 this rule from what a filter may know about each obstacle:
 
 * its position and the velocity it holds over the coming step (every :class:`~cbf_gym.SafetyState`);

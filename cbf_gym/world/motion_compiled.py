@@ -3,7 +3,7 @@
 :func:`advance_kernel` steps the padded (N, M) arrays of a :class:`~cbf_gym.world.batched_motion.BatchedMotion`
 by ``dt``: straight lines ``z += vz·dt`` and, for the obstacles whose due time has come, the events (bounces,
 waypoint corners, reversals, stops) and the plan of their next step, with the rule of
-:mod:`cbf_gym.world.motion_kernels` (velocity held over each step; a step that would cross an event is
+:mod:`cbf_gym.world.motion_compiled` (velocity held over each step; a step that would cross an event is
 shortened to land on it). Both the native vector env and the single env (N = 1) step built-in motion here.
 The numpy form of the same rule is the tests' oracle (``tests/oracles/batched_motion.py``), and a scene
 stepped here agrees with the same :class:`~cbf_gym.world.obstacles.ObstacleSet` to rounding (tested to 1e-12).
@@ -18,7 +18,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 __all__ = ["AT_EVENT", "BOUNCING", "EVENT_GUARD", "LOOP", "PASSIVE", "PINGPONG", "STOP", "advance_kernel",
-           "wall_contact"]
+           "events_kernel", "plan_kernel", "wall_contact"]
 
 PASSIVE, BOUNCING, LOOP, PINGPONG, STOP = 0, 1, 2, 3, 4  # motion kinds (PASSIVE: no events, padding too)
 EVENT_GUARD = 1e-9  # [s] an obstacle is updated this much before its due time (absorbs the clock's rounding)
@@ -99,6 +99,65 @@ def _path_event(e: int, j: int, kind: int, seg: NDArray[np.intp], sign: NDArray[
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _update(e: int, j: int, t: float, dt: float, land: bool, z: C128, vz: C128, kind: NDArray[np.int8], due: F64,
+            pending: NDArray[np.bool_], target: C128, speed: F64, nominal: C128, box: F64, points: C128,
+            seg_velocity: C128, n_points: NDArray[np.intp], seg: NDArray[np.intp], sign: NDArray[np.intp],
+            stopped: NDArray[np.bool_]) -> None:
+    """Obstacle (e, j) at clock ``t`` [s]: land on its event point if pending (``land``), apply it, plan the next step.
+
+    The sampled-motion rule itself (see :mod:`cbf_gym.world.motion_compiled`): a bouncing disc on a wall and moving
+    out of its box reflects that component; a path obstacle standing on its next waypoint takes it (as often as
+    needed); then the velocity held over the coming step of ``dt`` is the nominal one, or shortened to land exactly
+    on the next event at the step's end.
+    """
+    kd = kind[e, j]
+    p = z[e, j]
+    if land and pending[e, j]:
+        p = target[e, j]  # exact, free of the z += vz·dt rounding
+        z[e, j] = p
+        pending[e, j] = False
+        if kd != BOUNCING:
+            _path_event(e, j, kd, seg, sign, n_points, stopped)
+    if kd == BOUNCING:
+        x, y = p.real, p.imag
+        vx, vy = nominal[e, j].real, nominal[e, j].imag
+        x_lo, x_hi, y_lo, y_hi = box[e, j, 0], box[e, j, 1], box[e, j, 2], box[e, j, 3]
+        if (vx > 0.0 and x >= x_hi - AT_EVENT) or (vx < 0.0 and x <= x_lo + AT_EVENT):
+            vx = -vx  # on a wall and moving out of the box: the (landed) event, reflect now
+        if (vy > 0.0 and y >= y_hi - AT_EVENT) or (vy < 0.0 and y <= y_lo + AT_EVENT):
+            vy = -vy
+        v = complex(vx, vy)
+        nominal[e, j] = v
+        tc, xt, yt = wall_contact(x, y, vx, vy, x_lo, x_hi, y_lo, y_hi)
+        if tc < math.inf:
+            _hold(e, j, p, t, dt, speed[e, j] * tc, complex(xt, yt), v, vz, due, pending, target, speed)
+        else:
+            _hold(e, j, p, t, dt, math.inf, p, v, vz, due, pending, target, speed)
+        return
+    # a path: on its next waypoint already (rare), take it and look again, as often as needed
+    forward = sign[e, j] > 0
+    tgt = points[e, j, seg[e, j] + (1 if forward else 0)]
+    distance = math.hypot(tgt.real - p.real, tgt.imag - p.imag)
+    if distance <= AT_EVENT and not stopped[e, j]:
+        for _ in range(points.shape[2]):
+            p = tgt
+            z[e, j] = p
+            _path_event(e, j, kd, seg, sign, n_points, stopped)
+            if stopped[e, j]:
+                break
+            tgt = points[e, j, seg[e, j] + (1 if sign[e, j] > 0 else 0)]
+            distance = math.hypot(tgt.real - p.real, tgt.imag - p.imag)
+            if distance > AT_EVENT:
+                break
+        forward = sign[e, j] > 0
+    if stopped[e, j]:
+        _hold(e, j, p, t, dt, math.inf, p, 0j, vz, due, pending, target, speed)
+    else:
+        sv = seg_velocity[e, j, seg[e, j]]
+        _hold(e, j, p, t, dt, distance, tgt, sv if forward else -sv, vz, due, pending, target, speed)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def advance_kernel(z: C128, vz: C128, clock: F64, dt: float, kind: NDArray[np.int8], due: F64,
                    pending: NDArray[np.bool_], target: C128, speed: F64, nominal: C128, box: F64, points: C128,
                    seg_velocity: C128, n_points: NDArray[np.intp], seg: NDArray[np.intp], sign: NDArray[np.intp],
@@ -106,8 +165,7 @@ def advance_kernel(z: C128, vz: C128, clock: F64, dt: float, kind: NDArray[np.in
     """:meth:`~cbf_gym.world.batched_motion.BatchedMotion.step` on its arrays: ``z += vz·dt``, the clocks, the events.
 
     Each due obstacle (``due <= clock``) lands on its event point if pending, applies the event and plans its
-    next step, with the batched numpy rule's arithmetic (its events are per obstacle, so a loop over them
-    in row-major order gives the same state).
+    next step (:func:`_update`).
 
     Returns:
         How many obstacles were due.
@@ -119,53 +177,59 @@ def advance_kernel(z: C128, vz: C128, clock: F64, dt: float, kind: NDArray[np.in
         clock[e] = t
         for j in range(m):
             q, u = z[e, j], vz[e, j]
-            p = complex(q.real + (u.real * dt - u.imag * 0.0), q.imag + (u.real * 0.0 + u.imag * dt))
-            z[e, j] = p
-            if not due[e, j] <= t:
-                continue
-            count += 1
-            kd = kind[e, j]
-            if pending[e, j]:
-                p = target[e, j]  # exact, free of the z += vz·dt rounding
-                z[e, j] = p
-                pending[e, j] = False
-                if kd != BOUNCING:
-                    _path_event(e, j, kd, seg, sign, n_points, stopped)
-            if kd == BOUNCING:
-                x, y = p.real, p.imag
-                vx, vy = nominal[e, j].real, nominal[e, j].imag
-                x_lo, x_hi, y_lo, y_hi = box[e, j, 0], box[e, j, 1], box[e, j, 2], box[e, j, 3]
-                if (vx > 0.0 and x >= x_hi - AT_EVENT) or (vx < 0.0 and x <= x_lo + AT_EVENT):
-                    vx = -vx  # on a wall and moving out of the box: the (landed) event, reflect now
-                if (vy > 0.0 and y >= y_hi - AT_EVENT) or (vy < 0.0 and y <= y_lo + AT_EVENT):
-                    vy = -vy
-                v = complex(vx, vy)
-                nominal[e, j] = v
-                tc, xt, yt = wall_contact(x, y, vx, vy, x_lo, x_hi, y_lo, y_hi)
-                if tc < math.inf:
-                    _hold(e, j, p, t, dt, speed[e, j] * tc, complex(xt, yt), v, vz, due, pending, target, speed)
-                else:
-                    _hold(e, j, p, t, dt, math.inf, p, v, vz, due, pending, target, speed)
-                continue
-            # a path: on its next waypoint already (rare), take it and look again, as often as needed
-            forward = sign[e, j] > 0
-            tgt = points[e, j, seg[e, j] + (1 if forward else 0)]
-            distance = math.hypot(tgt.real - p.real, tgt.imag - p.imag)
-            if distance <= AT_EVENT and not stopped[e, j]:
-                for _ in range(points.shape[2]):
-                    p = tgt
-                    z[e, j] = p
-                    _path_event(e, j, kd, seg, sign, n_points, stopped)
-                    if stopped[e, j]:
-                        break
-                    tgt = points[e, j, seg[e, j] + (1 if sign[e, j] > 0 else 0)]
-                    distance = math.hypot(tgt.real - p.real, tgt.imag - p.imag)
-                    if distance > AT_EVENT:
-                        break
-                forward = sign[e, j] > 0
-            if stopped[e, j]:
-                _hold(e, j, p, t, dt, math.inf, p, 0j, vz, due, pending, target, speed)
-            else:
-                sv = seg_velocity[e, j, seg[e, j]]
-                _hold(e, j, p, t, dt, distance, tgt, sv if forward else -sv, vz, due, pending, target, speed)
+            z[e, j] = complex(q.real + (u.real * dt - u.imag * 0.0), q.imag + (u.real * 0.0 + u.imag * dt))
+            if due[e, j] <= t:
+                count += 1
+                _update(e, j, t, dt, True, z, vz, kind, due, pending, target, speed, nominal, box, points,
+                        seg_velocity, n_points, seg, sign, stopped)
     return count
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def plan_kernel(z: C128, vz: C128, clock: F64, dt: float, kind: NDArray[np.int8], due: F64,
+                pending: NDArray[np.bool_], target: C128, speed: F64, nominal: C128, box: F64, points: C128,
+                seg_velocity: C128, n_points: NDArray[np.intp], seg: NDArray[np.intp], sign: NDArray[np.intp],
+                stopped: NDArray[np.bool_]) -> float:
+    """Plan every event obstacle's coming step of ``dt`` [s] from its state now (after a reset, or a new ``dt``).
+
+    Passive obstacles (static, constant velocity, padding) keep their velocities and are never due. Nothing lands:
+    an event point is only ever reached at the end of a step.
+
+    Returns:
+        The earliest due time of any obstacle [s] (``inf``: none).
+    """
+    n, m = z.shape
+    first = math.inf
+    for e in range(n):
+        for j in range(m):
+            if kind[e, j] == PASSIVE:
+                due[e, j] = math.inf
+                pending[e, j] = False
+                continue
+            _update(e, j, clock[e], dt, False, z, vz, kind, due, pending, target, speed, nominal, box, points,
+                    seg_velocity, n_points, seg, sign, stopped)
+            first = min(first, due[e, j])
+    return first
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def events_kernel(z: C128, vz: C128, clock: F64, dt: float, kind: NDArray[np.int8], due: F64,
+                  pending: NDArray[np.bool_], target: C128, speed: F64, nominal: C128, box: F64, points: C128,
+                  seg_velocity: C128, n_points: NDArray[np.intp], seg: NDArray[np.intp], sign: NDArray[np.intp],
+                  stopped: NDArray[np.bool_]) -> float:
+    """The events of :func:`advance_kernel` alone, for arrays already advanced to ``clock`` (the single env's step).
+
+    Returns:
+        The earliest due time of any obstacle afterwards [s] (``inf``: none), so the caller can skip the call until
+        then.
+    """
+    n, m = z.shape
+    first = math.inf
+    for e in range(n):
+        t = clock[e]
+        for j in range(m):
+            if due[e, j] <= t:
+                _update(e, j, t, dt, True, z, vz, kind, due, pending, target, speed, nominal, box, points,
+                        seg_velocity, n_points, seg, sign, stopped)
+            first = min(first, due[e, j])
+    return first

@@ -8,51 +8,57 @@ at the velocity the set reported at the step's start (:attr:`ObstacleSet.velocit
 step boundaries. A bounce, corner or stop that would fall inside a step is moved to its end: that
 step's velocity is shortened (same direction) so the obstacle lands exactly on the event point, and
 the event is applied there. This is what a safety filter's time-varying CBF assumes
-(∂h/∂t = −2Δ·ż_i with ż_i held over the step); see :mod:`cbf_gym.world.motion_kernels` for the rule.
+(∂h/∂t = −2Δ·ż_i with ż_i held over the step); see :mod:`cbf_gym.world.motion_compiled` for the rule.
 
-:class:`SampledMotion` is the engine behind both a set and a single built-in model: the arrays, the
-clock, the period, and the one vectorised ``z += vz·dt`` per step, calling the kernels only at the
-step ends around their events.
+:class:`SampledMotion` is the engine behind both a set and a single built-in model: one world of the compiled
+motion state (:class:`~cbf_gym.world.motion_rows.MotionRows`, the native vector env's too), the period, and
+``z += vz·dt`` per step, calling the event kernel only at the step ends around an event.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cbf_gym.params import SimParams
-from cbf_gym.world.motion_kernels import Batch, GenericBatch
+from cbf_gym.world.motion_batches import Batch, GenericBatch
+from cbf_gym.world.motion_rows import MotionRows, check_period
 
 if TYPE_CHECKING:
     from cbf_gym.world.protocols import ObstacleLike
 
-__all__ = ["DEFAULT_DT", "ObstacleSet", "SampledMotion", "check_period"]
+__all__ = ["DEFAULT_DT", "ObstacleSet", "SampledMotion", "check_period", "group_batches"]
 
 DEFAULT_DT: float = SimParams().dt  # [s] the paper's control period (0.1 s)
 
 
-def check_period(dt: float) -> float:
-    """``dt`` [s] as a float, validated (finite and > 0).
-
-    Raises:
-        ValueError: Otherwise.
-    """
-    dt = float(dt)
-    if not (math.isfinite(dt) and dt > 0.0):
-        raise ValueError(f"dt must be finite and > 0, got {dt!r}")
-    return dt
+def group_batches(obstacles: Sequence[ObstacleLike]) -> list[Batch]:
+    """One loader per motion kind of ``obstacles`` (models with equal ``batch_key()``), at their indices."""
+    groups: dict[object, list[int]] = {}
+    for i, o in enumerate(obstacles):
+        groups.setdefault(o.motion.batch_key(), []).append(i)
+    batches = []
+    for members in groups.values():
+        idx = np.array(members, dtype=np.intp)
+        index: slice | NDArray[np.intp] = (
+            slice(members[0], members[-1] + 1) if members[-1] - members[0] + 1 == len(members) else idx
+        )
+        models = [obstacles[i].motion for i in members]
+        batches.append(models[0].make_batch(models, index))
+    return batches
 
 
 class SampledMotion:
-    """Positions, velocities and clock of some batches, advanced in steps (sampled motion).
+    """Positions, velocities and clock of some batches' obstacles, one world of compiled motion state.
 
     The velocities in :attr:`vz` are always those held over the coming step, planned for a step of
-    :attr:`period`. A step of another length re-plans for it first, and that length becomes the
-    period.
+    :attr:`period`. A step of another length re-plans for it first, and that length becomes the period. A step
+    is ``z += vz·dt`` and, only when an obstacle is due, the compiled events
+    (:func:`~cbf_gym.world.motion_compiled.events_kernel`); user-defined models step themselves.
 
     Args:
         batches: The batches; together they cover indices 0 … n−1 once each.
@@ -60,50 +66,63 @@ class SampledMotion:
         dt: Initial period [s] (also the period after :meth:`reset`).
 
     Attributes:
-        z: Positions, complex (n,) [m].
+        rows: The state, a one-world :class:`~cbf_gym.world.motion_rows.MotionRows`.
+        z: Positions, complex (n,) [m] (a view of ``rows.z[0]``).
         vz: Velocities held over the coming step, complex (n,) [m/s].
-        clock: Time since the reset [s].
         period: Length of the step the velocities are planned for [s].
     """
 
     def __init__(self, batches: Sequence[Batch], n: int, dt: float) -> None:
-        self.z = np.zeros(n, dtype=np.complex128)
-        self.vz = np.zeros(n, dtype=np.complex128)
         self.batches = list(batches)
-        self.active = [b for b in self.batches if not b.passive]
+        self.generic = [b for b in self.batches if isinstance(b, GenericBatch)]
         self.dt0 = self.period = check_period(dt)
-        self.clock = 0.0
-        self.t_due = math.inf  # [s] earliest due time of any batch
+        self.rows = MotionRows(1, n, self.dt0, points=max((b.points for b in self.batches), default=2))
+        self.rows.mask[0] = True
+        self.t_due = math.inf  # [s] earliest due time of any obstacle
+        self._make_views()
         self.reset()
+
+    def _make_views(self) -> None:
+        self.z, self.vz = self.rows.z[0], self.rows.vz[0]
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["z"], state["vz"]  # views: pickling would turn them into stale copies
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._make_views()
+
+    @property
+    def clock(self) -> float:
+        """Time since the reset [s]."""
+        return float(self.rows.clock[0])
 
     def reset(self) -> None:
         """Back to t = 0, planned for the initial period."""
-        self.clock, self.period = 0.0, self.dt0
+        self.rows.clock[0], self.period = 0.0, self.dt0
         for b in self.batches:
-            b.reset(self.z, self.vz)
+            b.reset(self.rows)
         self.plan(self.period)
 
     def plan(self, dt: float) -> None:
         """Re-plan the coming step for a length ``dt`` [s] (which becomes the period)."""
-        self.period = check_period(dt)
-        for b in self.active:
-            b.plan(self.z, self.vz, self.clock, self.period)
-        self.t_due = min((b.t_due for b in self.active), default=math.inf)
+        self.period = self.rows.dt = check_period(dt)
+        self.t_due = self.rows.plan(self.period)
 
     def step(self, dt: float) -> None:
-        """Advance by ``dt`` [s]: straight lines at the held velocities, then the due batches."""
+        """Advance by ``dt`` [s]: straight lines at the held velocities, then the due events."""
         if dt != self.period:
             self.plan(dt)
-        z, vz = self.z, self.vz
-        z += vz * dt
-        self.clock = clock = self.clock + dt
-        if clock >= self.t_due:
-            t_due = math.inf
-            for b in self.active:
-                if clock >= b.t_due:
-                    b.update(z, vz, clock, dt)
-                t_due = min(t_due, b.t_due)
-            self.t_due = t_due
+        z = self.z
+        z += self.vz * dt
+        clock = self.rows.clock
+        clock += dt
+        if clock[0] >= self.t_due:
+            self.t_due = self.rows.events(dt)
+        for b in self.generic:
+            b.update(self.rows, dt)
 
 
 class ObstacleSet:
@@ -130,22 +149,8 @@ class ObstacleSet:
         self.radii = np.array([float(o.radius) for o in self.obstacles], dtype=np.float64)
         self.radii.setflags(write=False)
         self.max_speed = max((o.motion.max_speed for o in self.obstacles), default=0.0)
-        self._motion = SampledMotion(self._group(), len(self.obstacles), dt)
+        self._motion = SampledMotion(group_batches(self.obstacles), len(self.obstacles), dt)
         self._make_views()
-
-    def _group(self) -> list[Batch]:
-        groups: dict[object, list[int]] = {}
-        for i, o in enumerate(self.obstacles):
-            groups.setdefault(o.motion.batch_key(), []).append(i)
-        batches = []
-        for members in groups.values():
-            idx = np.array(members, dtype=np.intp)
-            index: slice | NDArray[np.intp] = (
-                slice(members[0], members[-1] + 1) if members[-1] - members[0] + 1 == len(members) else idx
-            )
-            models = [self.obstacles[i].motion for i in members]
-            batches.append(models[0].make_batch(models, index))
-        return batches
 
     def _make_views(self) -> None:
         self.z = self._motion.z.view()
@@ -165,7 +170,7 @@ class ObstacleSet:
     @property
     def has_user_models(self) -> bool:
         """Whether a user-defined :class:`~cbf_gym.world.obstacles.MotionModel` (no compiled kernel) is in the set."""
-        return any(isinstance(b, GenericBatch) for b in self._motion.batches)
+        return bool(self._motion.generic)
 
     def __len__(self) -> int:
         return len(self.obstacles)
@@ -186,7 +191,7 @@ class ObstacleSet:
         For compiled kernels that only read them (writable, as the vector env's arrays are, so that both envs run
         the same compiled kernels); :attr:`z` and :attr:`vz` are the read-only faces of the same memory.
         """
-        return self._motion.z.reshape(1, -1), self._motion.vz.reshape(1, -1)
+        return self._motion.rows.z, self._motion.rows.vz
 
     @property
     def dt(self) -> float:

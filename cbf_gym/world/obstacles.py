@@ -27,13 +27,13 @@ length re-plans for it first). Static and constant-velocity motion are unaffecte
 events fall on step boundaries (the paper's segments: 3.2 m at 0.5 m/s = 64 steps of 0.1 s) take no
 shortened step.
 
-The arithmetic lives in kernels (:mod:`cbf_gym.world.motion_kernels`): every step advances all obstacles
-with the single vectorised operation ``z += vz·dt`` on complex positions ``x + iy``; only at the step
-ends around an event does a kernel update the obstacle concerned. A single model steps through a
-kernel of one, and :class:`ObstacleSet` groups a scene's obstacles by kind, so both paths run the
-same code and agree exactly. A user-defined :class:`MotionModel` subclass that implements ``_reset``
-and ``step`` on ``self._p``/``self._v`` still works (stepped one by one; it should hold its velocity
-over each step too).
+The arithmetic lives in compiled kernels (:mod:`cbf_gym.world.motion_compiled`, the ones the native vector env
+steps): every step advances all obstacles with ``z += vz·dt`` on complex positions ``x + iy``; only at the step
+ends around an event does the event kernel update the obstacles concerned. A single model steps through a set
+of one, and :class:`ObstacleSet` groups a scene's obstacles by kind (:mod:`cbf_gym.world.motion_batches`), so
+every path runs the same code and agrees exactly. A user-defined :class:`MotionModel` subclass that
+implements ``_reset`` and ``step`` on ``self._p``/``self._v`` still works (stepped one by one; it should hold
+its velocity over each step too).
 
 Example:
     >>> obstacles = ObstacleSet([Obstacle(0.4, ConstantVelocity((0.0, 0.0), (1.0, 0.0)))])
@@ -61,7 +61,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cbf_gym.core.inputs import as_vector
-from cbf_gym.world.motion_kernels import (
+from cbf_gym.world.motion_batches import (
     Batch,
     BouncingBatch,
     ConstantVelocityBatch,
@@ -294,9 +294,8 @@ class Waypoints(_Batched):
     def initial_position(self) -> NDArray[np.float64]:
         """Centre (x, y) at t = 0, ``offset`` along the path [m] (a copy)."""
         if self._z0 is None:
-            z, vz = np.zeros(1, dtype=np.complex128), np.zeros(1, dtype=np.complex128)
-            self.make_batch([self], slice(0, 1)).reset(z, vz)
-            self._z0 = np.array([z[0].real, z[0].imag])
+            z = self.make_batch([self], slice(0, 1)).starts[0][3]  # type: ignore[attr-defined]
+            self._z0 = np.array([z.real, z.imag])
         return self._z0.copy()
 
     @property

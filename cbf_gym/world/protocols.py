@@ -1,8 +1,8 @@
 """The small structural contracts between obstacle models and the engine that steps them.
 
-The motion kernels (:mod:`cbf_gym.world.motion_kernels`) and the set (:mod:`cbf_gym.world.obstacle_set`)
+The motion loaders (:mod:`cbf_gym.world.motion_batches`) and the set (:mod:`cbf_gym.world.obstacle_set`)
 need only these few attributes of the public model classes of :mod:`cbf_gym.world.obstacles`; naming
-them here keeps the dependency one-way (obstacles → obstacle_set → motion_kernels → protocols).
+them here keeps the dependency one-way (obstacles → obstacle_set → motion_batches → protocols).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ class BatchFactory(Protocol):
         """Models with equal keys share one batch."""
 
     def make_batch(self, models: Sequence[BatchFactory], index: slice | NDArray[np.intp]) -> object:
-        """The batch (a :class:`~cbf_gym.world.motion_kernels.Batch`) that steps ``models``."""
+        """The batch (a :class:`~cbf_gym.world.motion_batches.Batch`) that steps ``models``."""
 
 
 class ObstacleLike(Protocol):

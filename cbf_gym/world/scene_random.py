@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 from cbf_gym.core.dynamics import robot_centre
 from cbf_gym.params import RobotParams
 from cbf_gym.world._scenario import Scenario
-from cbf_gym.world.motion_kernels import Batch, BouncingBatch, StaticBatch, WaypointsBatch
+from cbf_gym.world.motion_batches import Batch, BouncingBatch, StaticBatch, WaypointsBatch
 from cbf_gym.world.obstacles import Bouncing, MotionModel, Obstacle, Static, Waypoints
 
 __all__ = ["LEVELS", "MOTIONS", "SceneConfig", "SceneDraw", "draw_kernel", "draw_scene", "random_scene", "scene_config"]

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cbf_gym.world.batched_motion import BOUNCING, LOOP, PINGPONG, STOP, BatchedMotion
-from cbf_gym.world.motion_kernels import AT_EVENT, EVENT_GUARD
+from cbf_gym.world.motion_compiled import AT_EVENT, EVENT_GUARD
 
 __all__ = ["numpy_step"]
 

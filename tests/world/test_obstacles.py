@@ -11,7 +11,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from cbf_gym.world.motion_kernels import AT_EVENT
+from cbf_gym.world.motion_compiled import AT_EVENT
 from cbf_gym.world.obstacles import (
     Bouncing,
     ConstantVelocity,

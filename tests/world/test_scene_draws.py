@@ -8,7 +8,8 @@ import pytest
 from cbf_gym.control.predict import motion_hints
 from cbf_gym.envs.vector_hints import draw_hints
 from cbf_gym.params import RobotParams
-from cbf_gym.world.batched_motion import _STATE, BatchedMotion
+from cbf_gym.world.batched_motion import BatchedMotion
+from cbf_gym.world.motion_rows import STATE as _STATE
 from cbf_gym.world.scene_random import MOTIONS, draw_scene, random_scene, scene_config
 
 ROBOT = RobotParams()

@@ -1,25 +1,14 @@
-"""Kernels behind :mod:`cbf_gym.world.obstacles` (private): obstacle motion sampled at the control rate.
+"""Oracle: the sampled-motion rule of one set in scalar Python (the former ``ObstacleSet`` engine), per motion kind.
 
-**Sampled motion.** Every obstacle holds one velocity over each step of length dt and changes it
-only at step boundaries: during a step starting at t0 it moves exactly
-``z(t0 + τ) = z(t0) + ż(t0)·τ``, τ ∈ [0, dt], where ż(t0) is the velocity reported at the step's
-start. A model's *events* (a bouncing disc touching a wall, a waypoint corner, a ping-pong reversal,
-the end of a stopping path) therefore never fall inside a step: at each step start, when the path
-distance d to the next event is at most ``speed·dt`` (plus :data:`AT_EVENT`), that step's velocity
-is shortened, same direction, to speed ``d/dt``, so that the obstacle lands *exactly* on the event
-point at the step's end; there the event is applied (the velocity component normal to the wall
-reflected, the next segment's direction taken, or the obstacle stopped) and the next step uses the
-new velocity. At most one event per obstacle and step; an obstacle never leaves its path or box.
+The production rule is compiled (:mod:`cbf_gym.world.motion_compiled`: the env, single and vector, and every
+built-in model step there); this copy — the rule as first written, one obstacle at a time, batch by batch — checks
+it: :func:`oracle_motion` builds it for the obstacles of a scene, from the same batch arguments the production
+loaders (:mod:`cbf_gym.world.motion_batches`) hold.
 
-**Layout.** A :class:`~cbf_gym.world.obstacle_set.SampledMotion` owns the complex arrays of positions
-``z = x + iy`` [m] and velocities ``vz`` [m/s] of a set (or of a single model) and advances *all* obstacles with the one
-vectorised operation ``z += vz·dt`` per step. Batches (one per motion kind) are called only at the
-step ends that concern them, announced by their :attr:`Batch.t_due`: the end of the step before an
-event (to shorten the coming step's velocity) and the end of the event step (to land on the event
-point, apply the event and plan the next step). They then update only their obstacles that are due,
-in scalar arithmetic: that is typically one obstacle, for which a vectorised numpy update would cost
-several times more than the whole scalar one (the env step is a hot path). Static and
-constant-velocity batches have no events and are never called after the reset.
+**Sampled motion.** Every obstacle holds one velocity over each step of length dt and changes it only at step
+boundaries; an event (a bouncing disc touching a wall, a waypoint corner, a ping-pong reversal, the end of a stopping
+path) that would fall inside a step is moved to its end: that step's velocity is shortened, same direction, to speed
+``d/dt``, so the obstacle lands exactly on the event point, and the event is applied there.
 """
 
 from __future__ import annotations
@@ -34,22 +23,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from cbf_gym.world import motion_batches as mb
 from cbf_gym.world.motion_compiled import AT_EVENT, EVENT_GUARD, wall_contact
+from cbf_gym.world.motion_rows import check_period
 
 if TYPE_CHECKING:
     from cbf_gym.world.protocols import SteppedModel
 
-__all__ = [
-    "AT_EVENT",
-    "EVENT_GUARD",
-    "Batch",
-    "BouncingBatch",
-    "ConstantVelocityBatch",
-    "EventBatch",
-    "GenericBatch",
-    "StaticBatch",
-    "WaypointsBatch",
-]
+__all__ = ["SampledMotion", "oracle_motion"]
 
 Index = slice | NDArray[np.intp]
 Complex = NDArray[np.complex128]
@@ -398,3 +379,83 @@ class GenericBatch(Batch):
         for m in self.models:
             m.step(dt)
         self._write(z, vz)
+
+
+class SampledMotion:
+    """Positions, velocities and clock of some batches, advanced in steps (sampled motion).
+
+    The velocities in :attr:`vz` are always those held over the coming step, planned for a step of
+    :attr:`period`. A step of another length re-plans for it first, and that length becomes the
+    period.
+
+    Args:
+        batches: The batches; together they cover indices 0 … n−1 once each.
+        n: Number of obstacles.
+        dt: Initial period [s] (also the period after :meth:`reset`).
+
+    Attributes:
+        z: Positions, complex (n,) [m].
+        vz: Velocities held over the coming step, complex (n,) [m/s].
+        clock: Time since the reset [s].
+        period: Length of the step the velocities are planned for [s].
+    """
+
+    def __init__(self, batches: Sequence[Batch], n: int, dt: float) -> None:
+        self.z = np.zeros(n, dtype=np.complex128)
+        self.vz = np.zeros(n, dtype=np.complex128)
+        self.batches = list(batches)
+        self.active = [b for b in self.batches if not b.passive]
+        self.dt0 = self.period = check_period(dt)
+        self.clock = 0.0
+        self.t_due = math.inf  # [s] earliest due time of any batch
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to t = 0, planned for the initial period."""
+        self.clock, self.period = 0.0, self.dt0
+        for b in self.batches:
+            b.reset(self.z, self.vz)
+        self.plan(self.period)
+
+    def plan(self, dt: float) -> None:
+        """Re-plan the coming step for a length ``dt`` [s] (which becomes the period)."""
+        self.period = check_period(dt)
+        for b in self.active:
+            b.plan(self.z, self.vz, self.clock, self.period)
+        self.t_due = min((b.t_due for b in self.active), default=math.inf)
+
+    def step(self, dt: float) -> None:
+        """Advance by ``dt`` [s]: straight lines at the held velocities, then the due batches."""
+        if dt != self.period:
+            self.plan(dt)
+        z, vz = self.z, self.vz
+        z += vz * dt
+        self.clock = clock = self.clock + dt
+        if clock >= self.t_due:
+            t_due = math.inf
+            for b in self.active:
+                if clock >= b.t_due:
+                    b.update(z, vz, clock, dt)
+                t_due = min(t_due, b.t_due)
+            self.t_due = t_due
+
+
+def _oracle_batch(b: mb.Batch) -> Batch:
+    """The oracle twin of a production loader (same arguments)."""
+    if isinstance(b, mb.StaticBatch):
+        return StaticBatch(b.z0, b.index)
+    if isinstance(b, mb.ConstantVelocityBatch):
+        return ConstantVelocityBatch(b.z0, b.v0, b.index)
+    if isinstance(b, mb.BouncingBatch):
+        return BouncingBatch(b.z0, b.v0, b.lo, b.hi, b.index)
+    if isinstance(b, mb.WaypointsBatch):
+        return WaypointsBatch(b.points_xy, b.cums, b.speeds, b.offsets, b.mode, b.index)
+    assert isinstance(b, mb.GenericBatch)
+    return GenericBatch([m.copy() for m in b.models], b.index)
+
+
+def oracle_motion(obstacles: Sequence[object], dt: float) -> SampledMotion:
+    """The oracle engine of a scene's obstacles, grouped as :class:`~cbf_gym.world.obstacles.ObstacleSet` does."""
+    from cbf_gym.world.obstacle_set import group_batches
+
+    return SampledMotion([_oracle_batch(b) for b in group_batches(obstacles)], len(obstacles), dt)
