@@ -3,7 +3,7 @@
 The native vector env's :class:`~cbf_gym.world.motion_rows.MotionRows`: every world's obstacles sit in one row of
 complex arrays ``z = x + iy`` [m] and ``vz`` [m/s] (padding rows hold zeros and never move), and a
 :meth:`BatchedMotion.step` advances *all* of them by one call of the compiled
-:func:`~cbf_gym.world.motion_compiled.advance_kernel` — the rule the single env's
+:func:`~cbf_gym.world.motion_compiled.motion_kernel` — the rule the single env's
 :class:`~cbf_gym.world.obstacles.ObstacleSet` steps too (its N = 1), so a world here and the same scene there agree
 exactly. The numpy forms of the rule are the tests' oracles (``tests/oracles/batched_motion.py``, vectorised;
 ``tests/oracles/sampled_motion.py``, scalar).

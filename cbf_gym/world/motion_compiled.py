@@ -1,6 +1,6 @@
 """Obstacle motion of N worlds as one compiled loop (numba): the production form of the sampled-motion rule.
 
-:func:`advance_kernel` steps the padded (N, M) arrays of a :class:`~cbf_gym.world.batched_motion.BatchedMotion`
+:func:`motion_kernel` steps the padded (N, M) arrays of a :class:`~cbf_gym.world.batched_motion.BatchedMotion`
 by ``dt``: straight lines ``z += vz·dt`` and, for the obstacles whose due time has come, the events (bounces,
 waypoint corners, reversals, stops) and the plan of their next step, with the rule of
 :mod:`cbf_gym.world.motion_compiled` (velocity held over each step; a step that would cross an event is
@@ -17,8 +17,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["AT_EVENT", "BOUNCING", "EVENT_GUARD", "LOOP", "PASSIVE", "PINGPONG", "STOP", "advance_kernel",
-           "events_kernel", "plan_kernel", "wall_contact"]
+__all__ = ["ADVANCE", "AT_EVENT", "BOUNCING", "EVENTS", "EVENT_GUARD", "LOOP", "PASSIVE", "PINGPONG", "PLAN", "STOP",
+           "motion_kernel", "wall_contact"]
 
 PASSIVE, BOUNCING, LOOP, PINGPONG, STOP = 0, 1, 2, 3, 4  # motion kinds (PASSIVE: no events, padding too)
 EVENT_GUARD = 1e-9  # [s] an obstacle is updated this much before its due time (absorbs the clock's rounding)
@@ -43,7 +43,7 @@ def wall_contact(x: float, y: float, vx: float, vy: float, x_lo: float, x_hi: fl
                  y_hi: float) -> tuple[float, float, float]:
     """When and where a centre at (x, y) moving at (vx, vy) next touches its box (x_lo, x_hi, y_lo, y_hi).
 
-    The bouncing rule's event, shared by the env's motion (:func:`advance_kernel`) and the layer's prediction
+    The bouncing rule's event, shared by the env's motion (:func:`motion_kernel`) and the layer's prediction
     (:mod:`cbf_gym.control.predict`).
 
     Returns:
@@ -157,78 +157,46 @@ def _update(e: int, j: int, t: float, dt: float, land: bool, z: C128, vz: C128, 
         _hold(e, j, p, t, dt, distance, tgt, sv if forward else -sv, vz, due, pending, target, speed)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def advance_kernel(z: C128, vz: C128, clock: F64, dt: float, kind: NDArray[np.int8], due: F64,
-                   pending: NDArray[np.bool_], target: C128, speed: F64, nominal: C128, box: F64, points: C128,
-                   seg_velocity: C128, n_points: NDArray[np.intp], seg: NDArray[np.intp], sign: NDArray[np.intp],
-                   stopped: NDArray[np.bool_]) -> int:
-    """:meth:`~cbf_gym.world.batched_motion.BatchedMotion.step` on its arrays: ``z += vz·dt``, the clocks, the events.
-
-    Each due obstacle (``due <= clock``) lands on its event point if pending, applies the event and plans its
-    next step (:func:`_update`).
-
-    Returns:
-        How many obstacles were due.
-    """
-    n, m = z.shape
-    count = 0
-    for e in range(n):
-        t = clock[e] + dt
-        clock[e] = t
-        for j in range(m):
-            q, u = z[e, j], vz[e, j]
-            z[e, j] = complex(q.real + (u.real * dt - u.imag * 0.0), q.imag + (u.real * 0.0 + u.imag * dt))
-            if due[e, j] <= t:
-                count += 1
-                _update(e, j, t, dt, True, z, vz, kind, due, pending, target, speed, nominal, box, points,
-                        seg_velocity, n_points, seg, sign, stopped)
-    return count
+ADVANCE, PLAN, EVENTS = 0, 1, 2  # what motion_kernel does (one kernel, so a cold cache compiles the rule once)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def plan_kernel(z: C128, vz: C128, clock: F64, dt: float, kind: NDArray[np.int8], due: F64,
-                pending: NDArray[np.bool_], target: C128, speed: F64, nominal: C128, box: F64, points: C128,
-                seg_velocity: C128, n_points: NDArray[np.intp], seg: NDArray[np.intp], sign: NDArray[np.intp],
-                stopped: NDArray[np.bool_]) -> float:
-    """Plan every event obstacle's coming step of ``dt`` [s] from its state now (after a reset, or a new ``dt``).
-
-    Passive obstacles (static, constant velocity, padding) keep their velocities and are never due. Nothing lands:
-    an event point is only ever reached at the end of a step.
-
-    Returns:
-        The earliest due time of any obstacle [s] (``inf``: none).
-    """
-    n, m = z.shape
-    first = math.inf
-    for e in range(n):
-        for j in range(m):
-            if kind[e, j] == PASSIVE:
-                due[e, j] = math.inf
-                pending[e, j] = False
-                continue
-            _update(e, j, clock[e], dt, False, z, vz, kind, due, pending, target, speed, nominal, box, points,
-                    seg_velocity, n_points, seg, sign, stopped)
-            first = min(first, due[e, j])
-    return first
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def events_kernel(z: C128, vz: C128, clock: F64, dt: float, kind: NDArray[np.int8], due: F64,
+def motion_kernel(mode: int, z: C128, vz: C128, clock: F64, dt: float, kind: NDArray[np.int8], due: F64,
                   pending: NDArray[np.bool_], target: C128, speed: F64, nominal: C128, box: F64, points: C128,
                   seg_velocity: C128, n_points: NDArray[np.intp], seg: NDArray[np.intp], sign: NDArray[np.intp],
                   stopped: NDArray[np.bool_]) -> float:
-    """The events of :func:`advance_kernel` alone, for arrays already advanced to ``clock`` (the single env's step).
+    """The sampled-motion rule on the (N, M) arrays of a :class:`~cbf_gym.world.motion_rows.MotionRows`.
+
+    Modes: :data:`ADVANCE` (a step of ``dt``: the clocks, ``z += vz·dt``, then each due obstacle — ``due <= clock``
+    — lands on its event point if pending, applies the event and plans its next step, :func:`_update`);
+    :data:`EVENTS` (the same events alone, for positions and clocks already advanced: the single env's step);
+    :data:`PLAN` (every event obstacle's coming step of ``dt`` planned from its state now, after a reset or for a
+    new ``dt``; passive obstacles — static, constant velocity, padding — are never due, and nothing lands: an event
+    point is only ever reached at the end of a step).
 
     Returns:
-        The earliest due time of any obstacle afterwards [s] (``inf``: none), so the caller can skip the call until
-        then.
+        The earliest due time of any obstacle afterwards [s] (``inf``: none), so a caller can skip :data:`EVENTS`
+        until then.
     """
     n, m = z.shape
     first = math.inf
     for e in range(n):
         t = clock[e]
+        if mode == ADVANCE:
+            t += dt
+            clock[e] = t
         for j in range(m):
-            if due[e, j] <= t:
+            if mode == ADVANCE:
+                q, u = z[e, j], vz[e, j]
+                z[e, j] = complex(q.real + (u.real * dt - u.imag * 0.0), q.imag + (u.real * 0.0 + u.imag * dt))
+            if mode == PLAN:
+                if kind[e, j] == PASSIVE:
+                    due[e, j] = math.inf
+                    pending[e, j] = False
+                    continue
+                _update(e, j, t, dt, False, z, vz, kind, due, pending, target, speed, nominal, box, points,
+                        seg_velocity, n_points, seg, sign, stopped)
+            elif due[e, j] <= t:
                 _update(e, j, t, dt, True, z, vz, kind, due, pending, target, speed, nominal, box, points,
                         seg_velocity, n_points, seg, sign, stopped)
             first = min(first, due[e, j])

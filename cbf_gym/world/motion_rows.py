@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cbf_gym.world.motion_compiled import PASSIVE, advance_kernel, events_kernel, plan_kernel
+from cbf_gym.world.motion_compiled import ADVANCE, EVENTS, PASSIVE, PLAN, motion_kernel
 
 __all__ = ["STATE", "MotionRows", "check_period"]
 
@@ -123,9 +123,9 @@ class MotionRows:
     def step(self) -> None:
         """Advance every world by ``dt``: straight lines at the held velocities, then the due events.
 
-        One call of the compiled :func:`~cbf_gym.world.motion_compiled.advance_kernel` on these arrays.
+        One call of the compiled :func:`~cbf_gym.world.motion_compiled.motion_kernel` on these arrays.
         """
-        advance_kernel(self.z, self.vz, self.clock, self.dt, *self._kernel_args())
+        motion_kernel(ADVANCE, self.z, self.vz, self.clock, self.dt, *self._kernel_args())
 
     def _kernel_args(self) -> tuple[Any, ...]:
         return (self.kind, self.due, self.pending, self.target, self.speed, self.nominal, self.box, self.points,
@@ -133,8 +133,8 @@ class MotionRows:
 
     def plan(self, dt: float) -> float:
         """Plan every event obstacle's coming step of ``dt`` [s] from its state now; the earliest due time [s]."""
-        return plan_kernel(self.z, self.vz, self.clock, dt, *self._kernel_args())
+        return motion_kernel(PLAN, self.z, self.vz, self.clock, dt, *self._kernel_args())
 
     def events(self, dt: float) -> float:
         """The due obstacles' events at the current clocks (positions already advanced); the next due time [s]."""
-        return events_kernel(self.z, self.vz, self.clock, dt, *self._kernel_args())
+        return motion_kernel(EVENTS, self.z, self.vz, self.clock, dt, *self._kernel_args())

@@ -58,7 +58,7 @@ class SampledMotion:
     The velocities in :attr:`vz` are always those held over the coming step, planned for a step of
     :attr:`period`. A step of another length re-plans for it first, and that length becomes the period. A step
     is ``z += vz·dt`` and, only when an obstacle is due, the compiled events
-    (:func:`~cbf_gym.world.motion_compiled.events_kernel`); user-defined models step themselves.
+    (:func:`~cbf_gym.world.motion_compiled.motion_kernel`); user-defined models step themselves.
 
     Args:
         batches: The batches; together they cover indices 0 … n−1 once each.
@@ -79,6 +79,7 @@ class SampledMotion:
         self.rows = MotionRows(1, n, self.dt0, points=max((b.points for b in self.batches), default=2))
         self.rows.mask[0] = True
         self.t_due = math.inf  # [s] earliest due time of any obstacle
+        self._clock = 0.0  # [s] the clock as a Python float (rows.clock[0] is written before each kernel call)
         self._make_views()
         self.reset()
 
@@ -97,11 +98,11 @@ class SampledMotion:
     @property
     def clock(self) -> float:
         """Time since the reset [s]."""
-        return float(self.rows.clock[0])
+        return self._clock
 
     def reset(self) -> None:
         """Back to t = 0, planned for the initial period."""
-        self.rows.clock[0], self.period = 0.0, self.dt0
+        self._clock, self.period = 0.0, self.dt0
         for b in self.batches:
             b.reset(self.rows)
         self.plan(self.period)
@@ -109,6 +110,7 @@ class SampledMotion:
     def plan(self, dt: float) -> None:
         """Re-plan the coming step for a length ``dt`` [s] (which becomes the period)."""
         self.period = self.rows.dt = check_period(dt)
+        self.rows.clock[0] = self._clock
         self.t_due = self.rows.plan(self.period)
 
     def step(self, dt: float) -> None:
@@ -117,9 +119,9 @@ class SampledMotion:
             self.plan(dt)
         z = self.z
         z += self.vz * dt
-        clock = self.rows.clock
-        clock += dt
-        if clock[0] >= self.t_due:
+        self._clock = clock = self._clock + dt
+        if clock >= self.t_due:
+            self.rows.clock[0] = clock
             self.t_due = self.rows.events(dt)
         for b in self.generic:
             b.update(self.rows, dt)

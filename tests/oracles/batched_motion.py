@@ -1,6 +1,6 @@
 """Oracle: the sampled-motion rule of N worlds in numpy (the former ``BatchedMotion.step``), vectorised over obstacles.
 
-The production step is the compiled :func:`cbf_gym.world.motion_compiled.advance_kernel`; this copy, written with
+The production step is the compiled :func:`cbf_gym.world.motion_compiled.motion_kernel`; this copy, written with
 numpy masks over the due obstacles, checks it (and both are checked against
 :class:`~cbf_gym.world.obstacles.ObstacleSet`, the scalar rule). It works on a
 :class:`~cbf_gym.world.batched_motion.BatchedMotion`'s arrays through their flat views.
