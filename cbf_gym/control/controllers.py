@@ -152,7 +152,12 @@ class CLFCBFQP:
         With ``sampled_data`` the tightening is inside ``Lfh`` (L_f h − ε). New arrays, the kernel's values.
         """
         state, positions, velocities, radii = _world(state, positions, velocities, radii)
-        terms = self._rows(state, None, positions, velocities, radii, walls)[0]
+        return self._terms(state, positions, velocities, radii, self._rows(state, None, positions, velocities, radii,
+                                                                            walls)[0])
+
+    def _terms(self, state: NDArray[np.float64], positions: NDArray[np.float64], velocities: NDArray[np.float64],
+               radii: NDArray[np.float64], terms: NDArray[np.float64]) -> BarrierTerms:
+        """The kernel's raw ``terms`` as :class:`BarrierTerms` (new arrays), the HOCBF's obstacles first for it."""
         out = BarrierTerms(h=terms[:, 0].copy(), Lfh=terms[:, 1].copy(), Lgh=terms[:, 2:4].copy(),
                            dhdt=terms[:, 4].copy())
         if self.barrier != "hocbf":
@@ -206,7 +211,7 @@ class CLFCBFQP:
         clf = (float(clf_row[0]), 0.0, clf_row[1:3]) if self.use_clf else None
         c = self.params.controller
         if self.barrier == "hocbf":
-            problem = self.assembler.assemble(u_ref, clf, self.barriers(state, positions, velocities, radii, walls),
+            problem = self.assembler.assemble(u_ref, clf, self._terms(state, positions, velocities, radii, terms),
                                               c.alpha, self._u_lo, self._u_hi, gamma=c.gamma)
         else:
             if self.shortcut:
