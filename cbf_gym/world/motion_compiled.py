@@ -180,6 +180,7 @@ def motion_kernel(mode: int, z: C128, vz: C128, clock: F64, dt: float, kind: NDA
     """
     n, m = z.shape
     first = math.inf
+    land = mode != PLAN  # one typed flag: _update compiles once (literal True/False would type it twice)
     for e in range(n):
         t = clock[e]
         if mode == ADVANCE:
@@ -189,15 +190,12 @@ def motion_kernel(mode: int, z: C128, vz: C128, clock: F64, dt: float, kind: NDA
             if mode == ADVANCE:
                 q, u = z[e, j], vz[e, j]
                 z[e, j] = complex(q.real + (u.real * dt - u.imag * 0.0), q.imag + (u.real * 0.0 + u.imag * dt))
-            if mode == PLAN:
-                if kind[e, j] == PASSIVE:
-                    due[e, j] = math.inf
-                    pending[e, j] = False
-                    continue
-                _update(e, j, t, dt, False, z, vz, kind, due, pending, target, speed, nominal, box, points,
-                        seg_velocity, n_points, seg, sign, stopped)
-            elif due[e, j] <= t:
-                _update(e, j, t, dt, True, z, vz, kind, due, pending, target, speed, nominal, box, points,
+            if mode == PLAN and kind[e, j] == PASSIVE:
+                due[e, j] = math.inf
+                pending[e, j] = False
+                continue
+            if mode == PLAN or due[e, j] <= t:
+                _update(e, j, t, dt, land, z, vz, kind, due, pending, target, speed, nominal, box, points,
                         seg_velocity, n_points, seg, sign, stopped)
             first = min(first, due[e, j])
     return first
