@@ -32,6 +32,7 @@ from cbf_gym.params import HorizonParams
 
 __all__ = [
     "SMALL_TURN",
+    "arc",
     "backup_library",
     "body_centres",
     "candidate_grid",
@@ -41,7 +42,7 @@ __all__ = [
     "sequence_clearance",
 ]
 
-SMALL_TURN = 1e-9  # [rad] below this |ω·dt| a step uses the straight-line limit (as core.dynamics.step_exact)
+SMALL_TURN = 1e-9  # [rad] below this |ω·dt| a step uses the straight-line limit of the arc
 
 F64 = NDArray[np.float64]
 C128 = NDArray[np.complex128]
@@ -49,12 +50,28 @@ B = NDArray[np.bool_]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _arc(v: float, w: float, th: float, dt: float) -> complex:
-    """Rear-axle displacement of one held-input step from heading ``th``, complex [m]."""
+def arc(x: float, y: float, th: float, v: float, w: float, dt: float) -> tuple[float, float, float]:
+    """The exact zero-order-hold arc of (v, ω) over ``dt`` from the rear axle (x, y, θ); θ not wrapped.
+
+    The one implementation of the unicycle's step: the env's (:func:`cbf_gym.envs.step_kernels.arc_kernel`) and every
+    plan's here. The rear axle follows a circle of radius v/ω, a straight chord along the mean heading when
+    |ω·dt| ≤ :data:`SMALL_TURN` (the arc's second-order limit).
+    """
     dth = w * dt
+    th1 = th + dth
     if abs(dth) > SMALL_TURN:
-        return v / w * (cmath.exp(1j * (th + dth)) - cmath.exp(1j * th)) * -1j
-    return v * dt * cmath.exp(1j * (th + 0.5 * dth))
+        ratio = v / w
+        return x + ratio * (math.sin(th1) - math.sin(th)), y - ratio * (math.cos(th1) - math.cos(th)), th1
+    mid = th + 0.5 * dth
+    vdt = v * dt
+    return x + vdt * math.cos(mid), y + vdt * math.sin(mid), th1
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _arc(v: float, w: float, th: float, dt: float) -> complex:
+    """Rear-axle displacement of one held-input step from heading ``th``, complex [m] (:func:`arc` from the origin)."""
+    x1, y1, _ = arc(0.0, 0.0, th, v, w, dt)
+    return complex(x1, y1)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -5,7 +5,7 @@ and :class:`~cbf_gym.envs.vector.UnicycleNavVectorEnv` step with these kernels, 
 obstacle motion is :mod:`cbf_gym.world.motion_compiled` (vector env) or the set's own rule (single env). The
 numpy forms of the same formulas are the tests' oracles (``tests/oracles/sweep.py``, ``tests/oracles/vector_env.py``).
 
-* :func:`arc_kernel` — the exact zero-order-hold arc (:func:`~cbf_gym.core.dynamics.step_exact`) and the
+* :func:`arc_kernel` — the exact zero-order-hold arc (:func:`~cbf_gym.control.plan_geometry.arc`) and the
   heading wrap, in place;
 * :func:`geometry_kernel` — centre, relative obstacle positions, clearances, goal distance, wall clearances,
   and, when asked, the chord part of the **during-step sweep**;
@@ -36,8 +36,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from cbf_gym.control.plan_geometry import arc
 from cbf_gym.core.certificates import Walls
-from cbf_gym.core.dynamics import _SMALL_TURN
 from cbf_gym.envs.observation import N_HEAD
 
 __all__ = ["MAX_PIECES", "SWEEP_TOLERANCE", "StepKernels", "arc_kernel", "geometry_kernel", "observe_kernel",
@@ -59,23 +59,10 @@ def _wrap(angle: float) -> float:
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _arc(x: float, y: float, th: float, v: float, w: float, dt: float) -> tuple[float, float, float]:
-    """The exact zero-order-hold arc of (v, ω) over ``dt`` from the rear axle (x, y, θ); θ not wrapped."""
-    dth = w * dt
-    th1 = th + dth
-    if abs(dth) > _SMALL_TURN:
-        ratio = v / w
-        return x + ratio * (math.sin(th1) - math.sin(th)), y - ratio * (math.cos(th1) - math.cos(th)), th1
-    mid = th + 0.5 * dth  # second-order limit of the arc: chord along the mean heading
-    vdt = v * dt
-    return x + vdt * math.cos(mid), y + vdt * math.sin(mid), th1
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
 def arc_kernel(pose: F64, v: F64, w: F64, dt: float) -> None:
     """Advance rear-axle poses (N, 3) in place by the exact arc of (v, ω) over ``dt``; headings wrapped."""
     for e in range(pose.shape[0]):
-        x1, y1, th1 = _arc(pose[e, 0], pose[e, 1], pose[e, 2], v[e], w[e], dt)
+        x1, y1, th1 = arc(pose[e, 0], pose[e, 1], pose[e, 2], v[e], w[e], dt)
         pose[e, 0], pose[e, 1], pose[e, 2] = x1, y1, _wrap(th1)
 
 
@@ -230,7 +217,7 @@ def refine_kernel(rows: NDArray[np.intp], refine: NDArray[np.int8], pose0: F64, 
                 swept[e, j] = math.inf
         for k in range(pieces + 1):
             if k:
-                xk, yk, thk = _arc(x, y, th, ve, we, dt * k / pieces)
+                xk, yk, thk = arc(x, y, th, ve, we, dt * k / pieces)
             else:
                 xk, yk, thk = x, y, th
             cx, cy = xk + lookahead * math.cos(thk), yk + lookahead * math.sin(thk)

@@ -44,7 +44,7 @@ class UnicycleNavEnv(RenderHost, gym.Env[NDArray[np.float32], NDArray[np.float32
     state is the rear-axle pose (x, y, θ), with a disc of radius r (0.25 m by default) whose centre
     lies l (0.15 m) ahead of the rear axle. It must reach the goal pose's position while avoiding circular
     obstacles that are static, move at constant velocity, follow waypoints or bounce inside the
-    arena. The environment integrates the exact zero-order-hold arc of the core (``step_exact``) and
+    arena. The environment integrates the exact zero-order-hold arc (``control.plan_geometry.arc``) and
     detects collisions on the true geometry *during* each step (robot centre circle against each
     obstacle circle, closed-form closest approach on chords, refined near contact), so a fast
     pass-through is never missed. It owns the world; a safety filter reads it through

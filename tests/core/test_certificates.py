@@ -4,9 +4,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from oracles.certificates import QuadraticCLF, point_barriers, rear_axle_cbf, traditional_cbf, wall_cbf
+from oracles.dynamics import step_exact
 
 from cbf_gym.core.certificates import BarrierTerms, hocbf_fixed_speed
-from cbf_gym.core.dynamics import step_exact
 from cbf_gym.params import ControllerParams
 
 EPS = 1e-6

@@ -5,8 +5,9 @@ import math
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracles.dynamics import f, g, step_exact, step_rk4
 
-from cbf_gym.core.dynamics import f, g, robot_centre, step_exact, step_rk4, wrap_angle
+from cbf_gym.core.dynamics import robot_centre, wrap_angle
 
 finite = st.floats(-5, 5, allow_nan=False)
 

@@ -32,7 +32,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from cbf_gym.core.dynamics import robot_centre, step_exact
+from cbf_gym.core.dynamics import robot_centre
+from oracles.dynamics import step_exact
 
 __all__ = ["arc_deviation", "closest_approach", "pieces_for", "step_clearance", "swept_clearance",
            "swept_wall_clearance"]

@@ -9,9 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import cbf_gym
-from cbf_gym.core.dynamics import robot_centre, step_exact
+from cbf_gym.core.dynamics import robot_centre
 from cbf_gym.params import HorizonParams, Params
 from cbf_gym.safety_state import SafetyBatch, SafetyState
+from oracles.dynamics import step_exact
 from oracles.horizon import backup_library, body_centres, plan_clearance, track_clearance
 from oracles.horizon_layer import HorizonLayer
 from oracles.predict import (

@@ -13,8 +13,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from cbf_gym.control.plan_geometry import SMALL_TURN as _SMALL_TURN
 from cbf_gym.core.certificates import Walls
-from cbf_gym.core.dynamics import _SMALL_TURN
 from cbf_gym.envs.observation import N_HEAD, OBSTACLE_FEATURES
 from cbf_gym.envs.vector import UnicycleNavVectorEnv
 from oracles.batched_motion import numpy_step
