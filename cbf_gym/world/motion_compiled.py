@@ -98,65 +98,6 @@ def _path_event(e: int, j: int, kind: int, seg: NDArray[np.intp], sign: NDArray[
         seg[e, j] = k - 1
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _update(e: int, j: int, t: float, dt: float, land: bool, z: C128, vz: C128, kind: NDArray[np.int8], due: F64,
-            pending: NDArray[np.bool_], target: C128, speed: F64, nominal: C128, box: F64, points: C128,
-            seg_velocity: C128, n_points: NDArray[np.intp], seg: NDArray[np.intp], sign: NDArray[np.intp],
-            stopped: NDArray[np.bool_]) -> None:
-    """Obstacle (e, j) at clock ``t`` [s]: land on its event point if pending (``land``), apply it, plan the next step.
-
-    The sampled-motion rule itself (see :mod:`cbf_gym.world.motion_compiled`): a bouncing disc on a wall and moving
-    out of its box reflects that component; a path obstacle standing on its next waypoint takes it (as often as
-    needed); then the velocity held over the coming step of ``dt`` is the nominal one, or shortened to land exactly
-    on the next event at the step's end.
-    """
-    kd = kind[e, j]
-    p = z[e, j]
-    if land and pending[e, j]:
-        p = target[e, j]  # exact, free of the z += vz·dt rounding
-        z[e, j] = p
-        pending[e, j] = False
-        if kd != BOUNCING:
-            _path_event(e, j, kd, seg, sign, n_points, stopped)
-    if kd == BOUNCING:
-        x, y = p.real, p.imag
-        vx, vy = nominal[e, j].real, nominal[e, j].imag
-        x_lo, x_hi, y_lo, y_hi = box[e, j, 0], box[e, j, 1], box[e, j, 2], box[e, j, 3]
-        if (vx > 0.0 and x >= x_hi - AT_EVENT) or (vx < 0.0 and x <= x_lo + AT_EVENT):
-            vx = -vx  # on a wall and moving out of the box: the (landed) event, reflect now
-        if (vy > 0.0 and y >= y_hi - AT_EVENT) or (vy < 0.0 and y <= y_lo + AT_EVENT):
-            vy = -vy
-        v = complex(vx, vy)
-        nominal[e, j] = v
-        tc, xt, yt = wall_contact(x, y, vx, vy, x_lo, x_hi, y_lo, y_hi)
-        if tc < math.inf:
-            _hold(e, j, p, t, dt, speed[e, j] * tc, complex(xt, yt), v, vz, due, pending, target, speed)
-        else:
-            _hold(e, j, p, t, dt, math.inf, p, v, vz, due, pending, target, speed)
-        return
-    # a path: on its next waypoint already (rare), take it and look again, as often as needed
-    forward = sign[e, j] > 0
-    tgt = points[e, j, seg[e, j] + (1 if forward else 0)]
-    distance = math.hypot(tgt.real - p.real, tgt.imag - p.imag)
-    if distance <= AT_EVENT and not stopped[e, j]:
-        for _ in range(points.shape[2]):
-            p = tgt
-            z[e, j] = p
-            _path_event(e, j, kd, seg, sign, n_points, stopped)
-            if stopped[e, j]:
-                break
-            tgt = points[e, j, seg[e, j] + (1 if sign[e, j] > 0 else 0)]
-            distance = math.hypot(tgt.real - p.real, tgt.imag - p.imag)
-            if distance > AT_EVENT:
-                break
-        forward = sign[e, j] > 0
-    if stopped[e, j]:
-        _hold(e, j, p, t, dt, math.inf, p, 0j, vz, due, pending, target, speed)
-    else:
-        sv = seg_velocity[e, j, seg[e, j]]
-        _hold(e, j, p, t, dt, distance, tgt, sv if forward else -sv, vz, due, pending, target, speed)
-
-
 ADVANCE, PLAN, EVENTS = 0, 1, 2  # what motion_kernel does (one kernel, so a cold cache compiles the rule once)
 
 
@@ -168,34 +109,81 @@ def motion_kernel(mode: int, z: C128, vz: C128, clock: F64, dt: float, kind: NDA
     """The sampled-motion rule on the (N, M) arrays of a :class:`~cbf_gym.world.motion_rows.MotionRows`.
 
     Modes: :data:`ADVANCE` (a step of ``dt``: the clocks, ``z += vz·dt``, then each due obstacle — ``due <= clock``
-    — lands on its event point if pending, applies the event and plans its next step, :func:`_update`);
+    — lands on its event point if pending, applies the event and plans its next step);
     :data:`EVENTS` (the same events alone, for positions and clocks already advanced: the single env's step);
     :data:`PLAN` (every event obstacle's coming step of ``dt`` planned from its state now, after a reset or for a
     new ``dt``; passive obstacles — static, constant velocity, padding — are never due, and nothing lands: an event
     point is only ever reached at the end of a step).
 
     Returns:
-        The earliest due time of any obstacle afterwards [s] (``inf``: none), so a caller can skip :data:`EVENTS`
-        until then.
+        With :data:`PLAN` and :data:`EVENTS`, the earliest due time of any obstacle afterwards [s] (``inf``: none), so
+        a caller can skip :data:`EVENTS` until then; ``inf`` with :data:`ADVANCE` (not computed on the hot path).
     """
     n, m = z.shape
     first = math.inf
-    land = mode != PLAN  # one typed flag: _update compiles once (literal True/False would type it twice)
-    for e in range(n):
-        t = clock[e]
-        if mode == ADVANCE:
-            t += dt
-            clock[e] = t
-        for j in range(m):
-            if mode == ADVANCE:
+    land = mode != PLAN
+    if mode == ADVANCE:  # the straight lines first, in a call-free loop
+        for e in range(n):
+            clock[e] += dt
+            for j in range(m):
                 q, u = z[e, j], vz[e, j]
                 z[e, j] = complex(q.real + (u.real * dt - u.imag * 0.0), q.imag + (u.real * 0.0 + u.imag * dt))
+    for e in range(n):
+        t = clock[e]
+        for j in range(m):
             if mode == PLAN and kind[e, j] == PASSIVE:
                 due[e, j] = math.inf
                 pending[e, j] = False
                 continue
             if mode == PLAN or due[e, j] <= t:
-                _update(e, j, t, dt, land, z, vz, kind, due, pending, target, speed, nominal, box, points,
-                        seg_velocity, n_points, seg, sign, stopped)
-            first = min(first, due[e, j])
+                # the rule itself, for obstacle (e, j) at clock t: land on its event point if pending (not when
+                # planning), apply the event, plan the next step (a bouncing disc on a wall and moving out of its
+                # box reflects that component; a path obstacle standing on its next waypoint takes it, as often as
+                # needed; then the held velocity is the nominal one, or shortened to land on the next event)
+                kd = kind[e, j]
+                p = z[e, j]
+                if land and pending[e, j]:
+                    p = target[e, j]  # exact, free of the z += vz·dt rounding
+                    z[e, j] = p
+                    pending[e, j] = False
+                    if kd != BOUNCING:
+                        _path_event(e, j, kd, seg, sign, n_points, stopped)
+                if kd == BOUNCING:
+                    x, y = p.real, p.imag
+                    vx, vy = nominal[e, j].real, nominal[e, j].imag
+                    x_lo, x_hi, y_lo, y_hi = box[e, j, 0], box[e, j, 1], box[e, j, 2], box[e, j, 3]
+                    if (vx > 0.0 and x >= x_hi - AT_EVENT) or (vx < 0.0 and x <= x_lo + AT_EVENT):
+                        vx = -vx  # on a wall and moving out of the box: the (landed) event, reflect now
+                    if (vy > 0.0 and y >= y_hi - AT_EVENT) or (vy < 0.0 and y <= y_lo + AT_EVENT):
+                        vy = -vy
+                    v = complex(vx, vy)
+                    nominal[e, j] = v
+                    tc, xt, yt = wall_contact(x, y, vx, vy, x_lo, x_hi, y_lo, y_hi)
+                    if tc < math.inf:
+                        _hold(e, j, p, t, dt, speed[e, j] * tc, complex(xt, yt), v, vz, due, pending, target, speed)
+                    else:
+                        _hold(e, j, p, t, dt, math.inf, p, v, vz, due, pending, target, speed)
+                else:  # a path: on its next waypoint already (rare), take it and look again, as often as needed
+                    forward = sign[e, j] > 0
+                    tgt = points[e, j, seg[e, j] + (1 if forward else 0)]
+                    distance = math.hypot(tgt.real - p.real, tgt.imag - p.imag)
+                    if distance <= AT_EVENT and not stopped[e, j]:
+                        for _ in range(points.shape[2]):
+                            p = tgt
+                            z[e, j] = p
+                            _path_event(e, j, kd, seg, sign, n_points, stopped)
+                            if stopped[e, j]:
+                                break
+                            tgt = points[e, j, seg[e, j] + (1 if sign[e, j] > 0 else 0)]
+                            distance = math.hypot(tgt.real - p.real, tgt.imag - p.imag)
+                            if distance > AT_EVENT:
+                                break
+                        forward = sign[e, j] > 0
+                    if stopped[e, j]:
+                        _hold(e, j, p, t, dt, math.inf, p, 0j, vz, due, pending, target, speed)
+                    else:
+                        sv = seg_velocity[e, j, seg[e, j]]
+                        _hold(e, j, p, t, dt, distance, tgt, sv if forward else -sv, vz, due, pending, target, speed)
+            if mode != ADVANCE:
+                first = min(first, due[e, j])
     return first
