@@ -137,6 +137,15 @@ class WaypointsBatch(Batch):
                     for p, s in zip(self.pts, self.speeds, strict=True)]
         self.points = max(len(p) for p in self.pts)
         self.starts = [self._start(j) for j in range(len(self.pts))]
+        # what reset writes, as arrays (one assignment per field): the start state, then the padded paths
+        k, sign, stopped, z, vz = (list(col) for col in zip(*self.starts, strict=True))
+        self._seg, self._sign = np.array(k, dtype=np.intp), np.array(sign, dtype=np.intp)
+        self._stopped, self._z, self._vz = np.array(stopped), np.array(z), np.array(vz)
+        self._speed, self._n = np.array(self.speeds), np.array([len(p) for p in self.pts], dtype=np.intp)
+        self._pts = np.zeros((len(self.pts), self.points), dtype=np.complex128)
+        self._vel = np.zeros((len(self.pts), self.points - 1), dtype=np.complex128)
+        for j, (p, v) in enumerate(zip(self.pts, self.vel, strict=True)):
+            self._pts[j, :len(p)], self._vel[j, :len(v)] = p, v
 
     def _start(self, j: int) -> tuple[int, int, bool, complex, complex]:
         """Obstacle ``j`` at t = 0: ``(segment, sign, stopped, position [m], velocity [m/s])``, ``offset`` along."""
@@ -158,15 +167,12 @@ class WaypointsBatch(Batch):
 
     def reset(self, rows: MotionRows) -> None:
         """Every obstacle ``offset`` along its path, on the segment it moves along; the paths themselves."""
-        where = range(self.index.start or 0, self.index.stop) if isinstance(self.index, slice) else self.index
-        kind = _MODES[self.mode]
-        for j, w in enumerate(where):
-            k, sign, stopped, z, vz = self.starts[j]
-            pts, vel = self.pts[j], self.vel[j]
-            rows.z[0, w], rows.vz[0, w], rows.kind[0, w], rows.speed[0, w] = z, vz, kind, self.speeds[j]
-            rows.seg[0, w], rows.sign[0, w], rows.stopped[0, w], rows.n_points[0, w] = k, sign, stopped, len(pts)
-            rows.points[0, w, :len(pts)] = pts
-            rows.seg_velocity[0, w, :len(vel)] = vel
+        i, p = self.index, self.points
+        rows.z[0, i], rows.vz[0, i], rows.speed[0, i] = self._z, self._vz, self._speed
+        rows.kind[0, i] = _MODES[self.mode]
+        rows.seg[0, i], rows.sign[0, i], rows.stopped[0, i], rows.n_points[0, i] = (self._seg, self._sign,
+                                                                                    self._stopped, self._n)
+        rows.points[0, i, :p], rows.seg_velocity[0, i, :p - 1] = self._pts, self._vel
 
 
 class GenericBatch(Batch):
