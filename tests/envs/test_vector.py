@@ -18,7 +18,7 @@ from cbf_gym.safety_state import SafetyBatch
 from cbf_gym.world.obstacles import Bouncing, MotionModel, Obstacle
 from cbf_gym.world.scenarios import Scenario
 
-ATOL = 1e-9
+ATOL = 0.0
 CUSTOM: dict[str, Any] = {
     "start": (-3.0, -3.0, 0.3), "goal": (3.0, 3.0, 0.0), "arena": (-4.0, 4.0, -4.0, 4.0),
     "obstacles": [
@@ -102,7 +102,7 @@ def run_against_singles(kwargs: dict[str, Any], n: int = 3, steps: int = 160, ma
         actions[rng.random(n) < 0.2] = 0.0
         was_done = envs.prev_done.copy()
         out, ref_out = envs.step(actions), ref.step(actions)
-        np.testing.assert_allclose(out[0], ref_out[0], rtol=0, atol=1e-6, err_msg=f"obs at step {t}")
+        np.testing.assert_array_equal(out[0], ref_out[0], err_msg=f"obs at step {t}")
         np.testing.assert_allclose(out[1], ref_out[1], rtol=0, atol=ATOL, err_msg=f"reward at step {t}")
         np.testing.assert_array_equal(out[2], ref_out[2], err_msg=f"terminated at step {t}")
         np.testing.assert_array_equal(out[3], ref_out[3], err_msg=f"truncated at step {t}")
