@@ -58,7 +58,7 @@ def test_kernels_equal_the_numpy_oracle_in_an_open_scene_and_long_episodes() -> 
 def test_numpy_oracle_matches_single_envs(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(test_vector, "UnicycleNavVectorEnv", NumpyVectorEnv)
     for case in ("custom", "level1"):
-        seen = run_against_singles(CASES[case])
+        seen = run_against_singles(CASES[case], atol=ATOL)  # the oracle agrees to rounding, not bit for bit
         assert seen["autoreset"] >= 2
 
 

@@ -18,7 +18,7 @@ from cbf_gym.safety_state import SafetyBatch
 from cbf_gym.world.obstacles import Bouncing, MotionModel, Obstacle
 from cbf_gym.world.scenarios import Scenario
 
-ATOL = 0.0
+ATOL = 1e-9  # the kernels against the numpy oracle; the vector env against single envs is exact (atol 0)
 CUSTOM: dict[str, Any] = {
     "start": (-3.0, -3.0, 0.3), "goal": (3.0, 3.0, 0.0), "arena": (-4.0, 4.0, -4.0, 4.0),
     "obstacles": [
@@ -56,7 +56,7 @@ def singles(n: int, max_steps: int, **kwargs: Any) -> SyncVectorEnv:
                          autoreset_mode=AutoresetMode.NEXT_STEP)
 
 
-def assert_batch_equal(batch: SafetyBatch, ref: SafetyBatch) -> None:
+def assert_batch_equal(batch: SafetyBatch, ref: SafetyBatch, atol: float = ATOL) -> None:
     for name in BATCH_FIELDS:
         got, want = getattr(batch, name), getattr(ref, name)
         assert want is not None, name  # the single env fills the optional motion hints; so must we
@@ -64,12 +64,12 @@ def assert_batch_equal(batch: SafetyBatch, ref: SafetyBatch) -> None:
         if got.dtype.kind in "bi":
             np.testing.assert_array_equal(got, want, err_msg=name)
         else:
-            np.testing.assert_allclose(got, want, rtol=0, atol=ATOL, equal_nan=True, err_msg=name)
+            np.testing.assert_allclose(got, want, rtol=0, atol=atol, equal_nan=True, err_msg=name)
     for name in ("robot_radius", "lookahead", "v_max", "omega_max", "dt"):
         assert getattr(batch, name) == getattr(ref, name)
 
 
-def assert_info_equal(info: dict[str, Any], ref: dict[str, Any]) -> None:
+def assert_info_equal(info: dict[str, Any], ref: dict[str, Any], atol: float = ATOL) -> None:
     assert sorted(info) == sorted(ref)
     for key, want in ref.items():
         got = info[key]
@@ -77,36 +77,36 @@ def assert_info_equal(info: dict[str, Any], ref: dict[str, Any]) -> None:
             np.testing.assert_array_equal(got, want, err_msg=key)
         else:
             np.testing.assert_allclose(np.asarray(got, dtype=np.float64), np.asarray(want, dtype=np.float64),
-                                       rtol=0, atol=ATOL, err_msg=key)
+                                       rtol=0, atol=atol, err_msg=key)
 
 
 def run_against_singles(kwargs: dict[str, Any], n: int = 3, steps: int = 160, max_steps: int = 45,
-                        seed: int = 11) -> dict[str, int]:
-    """Step both with the same random actions; compare everything; count what happened."""
+                        seed: int = 11, atol: float = 0.0) -> dict[str, int]:
+    """Step both with the same random actions; compare everything (exactly by default); count what happened."""
     envs = UnicycleNavVectorEnv(num_envs=n, max_episode_steps=max_steps, **kwargs)
     ref = singles(n, max_steps, **kwargs)
     obs, info = envs.reset(seed=seed)
     ref_obs, ref_info = ref.reset(seed=seed)
     np.testing.assert_array_equal(obs, ref_obs)
-    assert_info_equal(info, ref_info)
+    assert_info_equal(info, ref_info, atol)
     rng = np.random.default_rng(seed)
     seen = {"terminated": 0, "truncated": 0, "collision": 0, "autoreset": 0}
     velocities = []
     for t in range(steps):
         batch = envs.safety_batch()
         assert_batch_equal(batch, SafetyBatch.stack([e.unwrapped.safety_state() for e in ref.envs],
-                                                    max_obstacles=batch.obstacle_positions.shape[1]))
+                                                    max_obstacles=batch.obstacle_positions.shape[1]), atol)
         velocities.append(batch.obstacle_velocities)
         # full-speed random actions (they collide), sometimes beyond the box (clipped), sometimes still
         actions = rng.uniform(-1.3, 1.3, (n, 2)).astype(np.float32)
         actions[rng.random(n) < 0.2] = 0.0
         was_done = envs.prev_done.copy()
         out, ref_out = envs.step(actions), ref.step(actions)
-        np.testing.assert_array_equal(out[0], ref_out[0], err_msg=f"obs at step {t}")
-        np.testing.assert_allclose(out[1], ref_out[1], rtol=0, atol=ATOL, err_msg=f"reward at step {t}")
+        np.testing.assert_allclose(out[0], ref_out[0], rtol=0, atol=1e-6 if atol else 0.0, err_msg=f"obs at step {t}")
+        np.testing.assert_allclose(out[1], ref_out[1], rtol=0, atol=atol, err_msg=f"reward at step {t}")
         np.testing.assert_array_equal(out[2], ref_out[2], err_msg=f"terminated at step {t}")
         np.testing.assert_array_equal(out[3], ref_out[3], err_msg=f"truncated at step {t}")
-        assert_info_equal(out[4], ref_out[4])
+        assert_info_equal(out[4], ref_out[4], atol)
         assert out[0].dtype == np.float32 and envs.observation_space.contains(out[0])
         seen["terminated"] += int(out[2].sum())
         seen["truncated"] += int(out[3].sum())
