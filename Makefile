@@ -33,3 +33,4 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) results .pytest_cache docs/_build docs/_autosummary dist
+	find cbf_gym -name '*.nb[ic]' -delete
