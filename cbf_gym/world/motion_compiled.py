@@ -1,12 +1,21 @@
-"""Obstacle motion of N worlds as one compiled loop (numba): the production form of the sampled-motion rule.
+"""Obstacle motion of N worlds as one compiled loop (numba): the one implementation of the sampled-motion rule.
 
-:func:`motion_kernel` steps the padded (N, M) arrays of a :class:`~cbf_gym.world.batched_motion.BatchedMotion`
-by ``dt``: straight lines ``z += vz·dt`` and, for the obstacles whose due time has come, the events (bounces,
-waypoint corners, reversals, stops) and the plan of their next step, with the rule of
-:mod:`cbf_gym.world.motion_compiled` (velocity held over each step; a step that would cross an event is
-shortened to land on it). Both the native vector env and the single env (N = 1) step built-in motion here.
-The numpy form of the same rule is the tests' oracle (``tests/oracles/batched_motion.py``), and a scene
-stepped here agrees with the same :class:`~cbf_gym.world.obstacles.ObstacleSet` to rounding (tested to 1e-12).
+**Sampled motion.** Every obstacle holds one velocity over each step of length dt and changes it only at step
+boundaries: during a step starting at t0 it moves exactly ``z(t0 + τ) = z(t0) + ż(t0)·τ``, τ ∈ [0, dt], where ż(t0)
+is the velocity reported at the step's start. A model's *events* (a bouncing disc touching a wall, a waypoint corner,
+a ping-pong reversal, the end of a stopping path) therefore never fall inside a step: when the path distance d to the
+next event is at most ``speed·dt`` (plus :data:`AT_EVENT`), that step's velocity is shortened, same direction, to
+speed ``d/dt``, so that the obstacle lands *exactly* on the event point at the step's end; there the event is applied
+(the velocity component normal to the wall reflected, the next segment's direction taken, or the obstacle stopped)
+and the next step uses the new velocity. An obstacle never leaves its path or box. This is what a safety filter's
+time-varying CBF assumes (∂h/∂t = −2Δ·ż with ż held over the step).
+
+:func:`motion_kernel` applies it to the padded (N, M) arrays of a :class:`~cbf_gym.world.motion_rows.MotionRows`:
+a step (``z += vz·dt``, then the events and next plans of the obstacles whose due time has come), the plan after a
+reset or for a new dt, or the due events alone. The native vector env (N worlds) and the single env's
+:class:`~cbf_gym.world.obstacles.ObstacleSet` (N = 1) both step built-in motion here; the horizon layer's prediction
+shares :func:`wall_contact`. The numpy forms of the rule are the tests' oracles (``tests/oracles/batched_motion.py``,
+vectorised; ``tests/oracles/sampled_motion.py``, scalar, as first written).
 """
 
 from __future__ import annotations
