@@ -51,19 +51,10 @@ Index = NDArray[np.intp]
 
 
 class BatchedMotion(MotionRows):
-    """Positions, velocities, event state and clocks of N worlds' obstacles, (N, M) padded arrays.
+    """The compiled motion state of N worlds, loaded world by world from sets.
 
-    Args:
-        n_envs: Number of worlds N, ≥ 1.
-        capacity: Obstacle rows M per world to start with (grown by :meth:`load` when a scene needs more).
-        dt: Control period [s] every step uses (the period the loaded sets were planned for).
-
-    Attributes:
-        z: Positions, complex (N, M) [m] (0 on padding).
-        vz: Velocities held over the coming step, complex (N, M) [m/s].
-        radii: Radii (N, M) [m] (0 on padding).
-        mask: Which rows are real obstacles, bool (N, M).
-        clock: Time since each world's reset [s], (N,).
+    Arguments and arrays as :class:`~cbf_gym.world.motion_rows.MotionRows`; ``dt`` is the period the loaded sets
+    were planned for.
     """
 
     # ------------------------------------------------------------------ reset

@@ -52,7 +52,23 @@ def group_batches(obstacles: Sequence[ObstacleLike]) -> list[Batch]:
     return batches
 
 
-class SampledMotion:
+class _LiveViews:
+    """Pickling for a class whose ``z`` and ``vz`` are views of its state: dropped, then rebuilt by ``_make_views``."""
+
+    def _make_views(self) -> None:
+        raise NotImplementedError
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["z"], state["vz"]  # views: pickling would turn them into stale copies
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._make_views()
+
+
+class SampledMotion(_LiveViews):
     """Positions, velocities and clock of some batches' obstacles, one world of compiled motion state.
 
     The velocities in :attr:`vz` are always those held over the coming step, planned for a step of
@@ -86,15 +102,6 @@ class SampledMotion:
     def _make_views(self) -> None:
         self.z, self.vz = self.rows.z[0], self.rows.vz[0]
 
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        del state["z"], state["vz"]  # views: pickling would turn them into stale copies
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self._make_views()
-
     @property
     def clock(self) -> float:
         """Time since the reset [s]."""
@@ -127,7 +134,7 @@ class SampledMotion:
             b.update(self.rows, dt)
 
 
-class ObstacleSet:
+class ObstacleSet(_LiveViews):
     """All obstacles of a scene, advanced together by vectorised kernels (motion sampled at ``dt``).
 
     The set starts from the obstacles' initial states (t = 0). Positions and velocities live in
@@ -159,15 +166,6 @@ class ObstacleSet:
         self.z.setflags(write=False)
         self.vz = self._motion.vz.view()
         self.vz.setflags(write=False)
-
-    def __getstate__(self) -> dict[str, object]:
-        state = self.__dict__.copy()
-        del state["z"], state["vz"]  # views: pickling would turn them into stale copies
-        return state
-
-    def __setstate__(self, state: dict[str, object]) -> None:
-        self.__dict__.update(state)
-        self._make_views()
 
     @property
     def has_user_models(self) -> bool:
