@@ -148,7 +148,7 @@ def decide_kernel(consts: NDArray[np.void], pose: F64, proposed: F64, answer: F6
         plan_seq: The inputs of that plan after its first (N, S − 1, 2); updated.
         sticky: The backup that verified last (N,); updated.
         cache_v: The prediction's held velocities (N, S + 1, M) [m/s] (its cache, with ``track``).
-        cache_vn: Its nominal velocities (N, S + 1, M) [m/s].
+        cache_vn: Its nominal velocities after the track's last step (N, M) [m/s].
         cache_speed: Its nominal speeds (N, M) [m/s].
         cache_ok: Whether each world's cache holds the previous step's prediction (N,); updated.
         out_u: On entry the one-step answers (N, 2); the executed inputs on return.

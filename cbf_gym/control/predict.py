@@ -26,7 +26,7 @@ Example:
     >>> import numpy as np
     >>> out = np.empty((4, 1), dtype=np.complex128)
     >>> box = np.array([[-1.0, 1.0, -1.0, 1.0]])  # one obstacle, centre in [-1, 1]²
-    >>> cache = np.empty_like(out), np.empty_like(out), np.empty(1)
+    >>> cache = np.empty_like(out), np.empty(1, dtype=np.complex128), np.empty(1)
     >>> predict_world(np.array([[0.85, 0.0]]), np.array([[1.0, 0.0]]), np.array([0.15]), np.ones(1, bool),
     ...               np.array([1.0]), box, np.zeros(1, np.int8), np.zeros((0, 2)), np.zeros(0),
     ...               np.zeros(0, bool), 0.1, out, *cache, False, 0.0)
@@ -126,7 +126,7 @@ def _predict_step(z: complex, v: complex, vn: complex, speed: float, x_lo: float
 @njit(cache=True, nogil=True, error_model="numpy")
 def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np.bool_], speeds: F64, boxes: F64,
                   rebound: NDArray[np.int8], normals: F64, offsets: F64, wmask: NDArray[np.bool_], dt: float,
-                  out: Complex, out_v: Complex, out_vn: Complex, out_speed: F64, cached: bool,
+                  out: Complex, out_v: Complex, out_vn: NDArray[np.complex128], out_speed: F64, cached: bool,
                   tolerance: float) -> bool:
     """Predicted obstacle centres of one world at the next S step ends, written into ``out`` (S + 1, M).
 
@@ -147,8 +147,10 @@ def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np
         wmask: Real wall rows (W,).
         dt: Control period [s].
         out: Centres (S + 1, M), index 0 being now.
-        out_v: The velocities held over each step (S + 1, M) [m/s] (the cache).
-        out_vn: The nominal velocities after each step (S + 1, M) [m/s] (the cache).
+        out_v: The velocities held over each step (S + 1, M) [m/s] (the cache; each becomes the one checked
+            against the observation as the track shifts).
+        out_vn: The nominal velocities after the track's last step (M,) [m/s] (the cache: all a shifted track
+            needs to predict its new last step).
         out_speed: The nominal speeds used (M,) [m/s] (the cache).
         cached: The arrays hold the previous step's prediction.
         tolerance: Largest position [m] / velocity [m/s] mismatch at which the cached track is kept.
@@ -177,6 +179,10 @@ def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np
                              or abs(out_v[1, i] - complex(velocities[i, 0], velocities[i, 1])) > tolerance):
                 shift = False
                 break
+    if shift:  # every row moves up one (row by row: contiguous); each obstacle's new last row is predicted below
+        for k in range(s1 - 1):
+            for i in range(m):
+                out[k, i], out_v[k, i] = out[k + 1, i], out_v[k + 1, i]
     for i in range(m):
         known = not math.isnan(speeds[i]) and not math.isnan(boxes[i, 0])
         if known:
@@ -186,21 +192,19 @@ def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np
             x_lo, x_hi, y_lo, y_hi = wx_lo + r, wx_hi - r, wy_lo + r, wy_hi - r
         rb = int(rebound[i])
         if shift:
-            for k in range(s1 - 1):
-                out[k, i], out_v[k, i], out_vn[k, i] = out[k + 1, i], out_v[k + 1, i], out_vn[k + 1, i]
             if omask[i]:
-                z, v, vn = _predict_step(out[s1 - 2, i], out_v[s1 - 2, i], out_vn[s1 - 2, i], out_speed[i], x_lo,
-                                         x_hi, y_lo, y_hi, rb, dt)
+                z, v, vn = _predict_step(out[s1 - 2, i], out_v[s1 - 2, i], out_vn[i], out_speed[i], x_lo, x_hi,
+                                         y_lo, y_hi, rb, dt)
             else:
                 z, v, vn = out[s1 - 2, i], 0j, 0j
-            out[s1 - 1, i], out_v[s1 - 1, i], out_vn[s1 - 1, i] = z, v, vn
+            out[s1 - 1, i], out_v[s1 - 1, i], out_vn[i] = z, v, vn
             continue
         z = complex(positions[i, 0], positions[i, 1])
         v = complex(velocities[i, 0], velocities[i, 1])
         if not omask[i]:
             for k in range(s1):
-                out[k, i], out_v[k, i], out_vn[k, i] = z, 0j, 0j
-            out_speed[i] = 0.0
+                out[k, i], out_v[k, i] = z, 0j
+            out_vn[i], out_speed[i] = 0j, 0.0
             continue
         reported = abs(v)
         speed = speeds[i]
@@ -208,10 +212,11 @@ def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np
             speed = reported
         vn = v / reported * speed if reported > 0.0 else 0j
         out_speed[i] = speed
-        out[0, i], out_v[0, i], out_vn[0, i] = z, v, vn
+        out[0, i], out_v[0, i] = z, v
         for k in range(1, s1):
             z, v, vn = _predict_step(z, v, vn, speed, x_lo, x_hi, y_lo, y_hi, rb, dt)
-            out[k, i], out_v[k, i], out_vn[k, i] = z, v, vn
+            out[k, i], out_v[k, i] = z, v
+        out_vn[i] = vn
     return not shift
 
 
@@ -245,7 +250,7 @@ class ReflectingPredictor:
         walls = state.walls
         normals, offsets = (np.zeros((0, 2)), np.zeros(0)) if walls is None else (walls.normals, walls.offsets)
         out = np.empty((steps + 1, n), dtype=np.complex128)
-        out_v, out_vn = np.empty_like(out), np.empty_like(out)
+        out_v, out_vn = np.empty_like(out), np.empty(n, dtype=np.complex128)
         predict_world(np.ascontiguousarray(state.obstacle_positions, dtype=np.float64),
                       np.ascontiguousarray(state.obstacle_velocities, dtype=np.float64),
                       np.ascontiguousarray(state.obstacle_radii, dtype=np.float64), np.ones(n, dtype=np.bool_),
