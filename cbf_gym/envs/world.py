@@ -169,14 +169,14 @@ class World:
         The same numbers as :meth:`safety_state`, for the filter's hot path; valid until the next step.
         """
         view = self._engine_view
-        if view is None:  # the obstacle arrays are updated in place: their views are built once per episode
+        if view is None:  # the pose and obstacle arrays are updated in place: their views are built once
             ob = self.obstacles
-            view = self._engine_view = OneWorld(self._pose[0].copy(), ob.z.view(np.float64).reshape(-1, 2),
+            view = self._engine_view = OneWorld(self._pose[0], ob.z.view(np.float64).reshape(-1, 2),
                                                 ob.vz.view(np.float64).reshape(-1, 2), ob.radii, self.walls,
                                                 *self.hints, goal=self.goal)
-        robot = self._pose.copy()
-        robot.setflags(write=False)  # as a SafetyBatch's: the same compiled kernels as the vector face's
-        view.robot = robot
+            robot = self._pose.view()
+            robot.setflags(write=False)  # as a SafetyBatch's: the same compiled kernels as the vector face's
+            view.robot = robot
         return view
 
     def snapshot_positions(self) -> tuple[complex, NDArray[np.complex128]]:

@@ -192,8 +192,9 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
                                                predictor=predictor, clf=self.use_clf and not self.qp_path)
         self._u_max = np.array([self.params.robot.v_max, self.params.robot.omega_max])
         self._box = (float(self.params.robot.v_max), float(self.params.robot.omega_max))  # [m/s], [rad/s]
+        self._base = env.unwrapped  # (a wrapper chain's unwrapped is a property walk: read it once)
         self._lean = (not self.qp_path and (self.layer is None or self.layer.predictors is None)
-                      and callable(getattr(env.unwrapped, "engine_view", None)))
+                      and callable(getattr(self._base, "engine_view", None)))
         self.solve_stats = SolveTimeStats()
         self._reset_episode()
 
@@ -244,13 +245,14 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         """
         a0, a1 = clipped_action(action)
         vmax, wmax = self._box
-        proposed = np.array([[a0 * vmax, a1 * wmax]])
-        base = self.env.unwrapped
+        p = np.array((a0 * vmax, a1 * wmax))
+        proposed = p[None]
+        base = self._base
         if self._lean:  # the env hands the engine views of its arrays (no SafetyState is built)
             world, given, states, slack, qp_time = base.engine_view(), None, None, 0.0, 0.0
         else:
             s = base.safety_state()
-            given, slack, qp_time = self._solve_qp(s, proposed[0]) if self.qp_path else (None, 0.0, 0.0)
+            given, slack, qp_time = self._solve_qp(s, p) if self.qp_path else (None, 0.0, 0.0)
             world, states = one_world(s), (lambda i: s)
         t0 = time.perf_counter()
         res = self.engine.step(world, proposed, given=given, states=states)
@@ -266,7 +268,6 @@ class SafetyFilter(CorrectionPenaltySetter, InterventionPenaltySetter,
         plan, plan_clearance = "none", float("nan")
         if self.layer is not None:
             plan, plan_clearance = PLAN_KINDS[res.kind[0]], float(res.clearance[0])
-        p = proposed[0]
         ux, uw = executed.tolist()  # Python floats: numpy scalar arithmetic costs more than the math
         correction = math.hypot(ux - a0 * vmax, uw - a1 * wmax)
         active = () if res.shortcut[0] else tuple(np.flatnonzero(res.active[0]).tolist())
