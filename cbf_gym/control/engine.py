@@ -9,13 +9,11 @@ runs, for every live world, three compiled stages:
 2. the maximin fallback of the worlds whose QP is infeasible (walls kept hard,
    :mod:`cbf_gym.control.compiled_fallback`), only when there are such worlds;
 3. with a horizon layer, :func:`cbf_gym.control.horizon_kernels.decide_kernel`: guard rows, then verify, search
-   or back up (with "none", no plan moves when a world is infeasible: the face raises).
+   or back up.
 
-With a layer the three run in one compiled call (:func:`layered_kernel`: one Python → numba crossing per step, which
-at N = 1 is a good part of the step); without one the one-step kernel runs alone and the fallback is compiled only
-once a QP is infeasible, so a cold numba cache compiles only what a filter uses. Buffers are allocated once per scene
-shape (N, M obstacles, W walls) and reused, so the N = 1 path allocates nothing N-shaped per step; the results are
-views of those buffers, valid until the next step.
+Each stage is compiled on first use, so a cold numba cache compiles only what a filter uses. Buffers are allocated
+once per scene shape (N, M obstacles, W walls) and reused, so the N = 1 path allocates nothing N-shaped per step;
+the results are views of those buffers, valid until the next step.
 """
 
 from __future__ import annotations
@@ -25,7 +23,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
 from cbf_gym.control.compiled_fallback import _maximin
@@ -35,8 +32,7 @@ from cbf_gym.control.horizon_layer import HorizonLayer
 from cbf_gym.control.kernel_consts import filter_consts
 from cbf_gym.params import Params
 
-__all__ = ["FALLBACK_CODES", "FALLBACK_NAMES", "EngineResult", "FilterEngine", "OneWorld", "WorldsView",
-           "layered_kernel", "one_world"]
+__all__ = ["FALLBACK_CODES", "FALLBACK_NAMES", "EngineResult", "FilterEngine", "OneWorld", "WorldsView", "one_world"]
 
 FALLBACK_CODES = {"fallback": 0, "brake": 1, "none": 2}  # what an infeasible world executes
 FALLBACK_NAMES = np.array(["", "maximin", "brake"])  # the info's name of each EngineResult.fallback code
@@ -160,41 +156,6 @@ class EngineResult:
     b_hat: F64
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def layered_kernel(robot: F64, goal: F64, positions: F64, velocities: F64, radii: F64, omask: B, normals: F64,
-                   offsets: F64, wmask: B, proposed: F64, live: B, given: bool, given_u: F64, given_ok: B,
-                   consts: NDArray[np.void], on_infeasible: int, u: F64, ok: B, shortcut: B, active: B, min_h: F64,
-                   a_hat: F64, b_hat: F64, used: B, delta: F64, fallback: NDArray[np.int64], bad: NDArray[np.int64],
-                   speeds: F64, boxes: F64, rebound: NDArray[np.int8], layer_consts: NDArray[np.void], answer: F64,
-                   predict: bool, track: NDArray[np.complex128], guard: B, guard_unpredicted: bool, backups: F64,
-                   bq: NDArray[np.complex128], bdev: F64, grid: F64, holds: NDArray[np.int64], tails: F64,
-                   tq: NDArray[np.complex128], tdev: F64, Q: F64, plan_k: NDArray[np.int64],
-                   plan_pos: NDArray[np.int64], plan_seq: F64, sticky: NDArray[np.int64],
-                   cache_v: NDArray[np.complex128], cache_vn: NDArray[np.complex128], cache_speed: F64,
-                   cache_ok: B, kind: NDArray[np.int8], clearance: F64) -> int:
-    """One filtered step of N worlds with a horizon layer, in one compiled call: the three stages of the module.
-
-    The arguments are :func:`~cbf_gym.control.compiled_filter.onestep_kernel`'s, then the layer's of
-    :func:`~cbf_gym.control.horizon_kernels.decide_kernel` that the one-step kernel does not take (same names).
-    With ``on_infeasible`` 0 the infeasible worlds get the maximin fallback; with 2 (the face raises) no plan moves
-    when a world is infeasible.
-
-    Returns:
-        The number of infeasible worlds (listed in ``bad``).
-    """
-    nbad = onestep_kernel(robot, goal, positions, velocities, radii, omask, normals, offsets, wmask, proposed, live,
-                          given, given_u, given_ok, consts, on_infeasible, u, ok, shortcut, active, min_h, a_hat,
-                          b_hat, used, delta, fallback, bad)
-    if nbad and on_infeasible == 0:
-        _maximin(bad[:nbad], a_hat, b_hat, omask, wmask, consts, u, fallback)
-    if not (nbad and on_infeasible == 2):
-        decide_kernel(layer_consts, robot, proposed, answer, ok, live, positions, velocities, radii, omask, speeds,
-                      boxes, rebound, normals, offsets, wmask, predict, track, a_hat, b_hat, guard, guard_unpredicted,
-                      backups, bq, bdev, grid, holds, tails, tq, tdev, Q, plan_k, plan_pos, plan_seq, sticky, cache_v,
-                      cache_vn, cache_speed, cache_ok, u, kind, clearance)
-    return nbad
-
-
 class FilterEngine:
     """The compiled filter of N worlds: one-step rows, exact QP, fallback and the horizon layer in one call.
 
@@ -254,10 +215,10 @@ class FilterEngine:
                               self._bad)
         if layer is not None:
             layer.cache_ok[:] = False  # new buffers: nothing cached
-            self._layer_tail = (layer.consts, self._answer, layer.predictors is None, self._track, self._guard,
+            self._layer_args = (layer.predictors is None, self._track, self._a_hat, self._b_hat, self._guard,
                                 layer.guard_unpredicted, layer.backups, layer._bq, layer._bdev, layer._grid,
                                 layer.holds, layer.tails, layer._tq, layer._tdev, layer._q, layer.plan_k,
-                                layer.plan_pos, layer.plan_seq, layer.sticky, *self._cache, layer.cache_ok,
+                                layer.plan_pos, layer.plan_seq, layer.sticky, *self._cache, layer.cache_ok, self._u,
                                 self._kind, self._clear)
 
     @property
@@ -296,16 +257,16 @@ class FilterEngine:
         gu, gok = self._no_given if given is None else given
         robot, positions, velocities = batch.robot, batch.obstacle_positions, batch.obstacle_velocities
         omask, normals, wmask = batch.obstacle_mask, batch.wall_normals, batch.wall_mask
-        if layer is not None:  # the three stages in one call
-            layered_kernel(robot, batch.goal, positions, velocities, radii, omask, normals, offsets, wmask, proposed,
-                           live, given is not None, gu, gok, *self._onestep_tail, speeds, boxes, rebound,
-                           *self._layer_tail)
-            return self.result
-        # without a layer the fallback is compiled only once a QP is infeasible (a cold cache compiles what is used)
+        # three compiled stages, each compiled on first use: the fallback only once a QP is infeasible, the layer
+        # only for a filter that has one (a cold cache then compiles only what is used)
         nbad = onestep_kernel(robot, batch.goal, positions, velocities, radii, omask, normals, offsets, wmask,
                               proposed, live, given is not None, gu, gok, *self._onestep_tail)
         if nbad and self.on_infeasible == FALLBACK_CODES["fallback"]:
             _maximin(self._bad[:nbad], self._a_hat, self._b_hat, omask, wmask, self.consts, self._u, self._fallback)
+        if layer is not None and not (nbad and self.on_infeasible == FALLBACK_CODES["none"]):
+            # (with "none" the face raises on an infeasible world: no plan may move)
+            decide_kernel(layer.consts, robot, proposed, self._answer, self._ok, live, positions, velocities, radii,
+                          omask, speeds, boxes, rebound, normals, offsets, wmask, *self._layer_args)
         return self.result
 
 
