@@ -203,7 +203,7 @@ class FilterEngine:
         self._fallback, self._kind = np.empty(n, dtype=np.int64), np.full(n, KIND_NONE, dtype=np.int8)
         self._clear.fill(math.nan)
         self._track = np.empty((n, s1, m), dtype=np.complex128)
-        self._cache = (np.empty((n, s1, m), dtype=np.complex128), np.empty((n, m), dtype=np.complex128),
+        self._cache = (np.empty((n, m), dtype=np.complex128), np.empty((n, m), dtype=np.complex128),
                        np.empty((n, m)))
         self._no_hints = (np.full((n, m), math.nan), np.full((n, m, 4), math.nan), np.zeros((n, m), dtype=np.int8))
         self.result = EngineResult(self._u, self._answer, self._ok, self._shortcut, self._active, self._min_h,

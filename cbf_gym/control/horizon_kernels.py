@@ -147,7 +147,8 @@ def decide_kernel(consts: NDArray[np.void], pose: F64, proposed: F64, answer: F6
         plan_pos: Next step of that plan (N,); updated.
         plan_seq: The inputs of that plan after its first (N, S − 1, 2); updated.
         sticky: The backup that verified last (N,); updated.
-        cache_v: The prediction's held velocities (N, S + 1, M) [m/s] (its cache, with ``track``).
+        cache_v: The prediction's velocities held over the step after the track's last end (N, M) [m/s] (its
+            cache, with ``track``).
         cache_vn: Its nominal velocities after the track's last step (N, M) [m/s].
         cache_speed: Its nominal speeds (N, M) [m/s].
         cache_ok: Whether each world's cache holds the previous step's prediction (N,); updated.

@@ -26,7 +26,7 @@ Example:
     >>> import numpy as np
     >>> out = np.empty((4, 1), dtype=np.complex128)
     >>> box = np.array([[-1.0, 1.0, -1.0, 1.0]])  # one obstacle, centre in [-1, 1]²
-    >>> cache = np.empty_like(out), np.empty(1, dtype=np.complex128), np.empty(1)
+    >>> cache = np.empty(1, dtype=np.complex128), np.empty(1, dtype=np.complex128), np.empty(1)
     >>> predict_world(np.array([[0.85, 0.0]]), np.array([[1.0, 0.0]]), np.array([0.15]), np.ones(1, bool),
     ...               np.array([1.0]), box, np.zeros(1, np.int8), np.zeros((0, 2)), np.zeros(0),
     ...               np.zeros(0, bool), 0.1, out, *cache, False, 0.0)
@@ -126,13 +126,14 @@ def _predict_step(z: complex, v: complex, vn: complex, speed: float, x_lo: float
 @njit(cache=True, nogil=True, error_model="numpy")
 def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np.bool_], speeds: F64, boxes: F64,
                   rebound: NDArray[np.int8], normals: F64, offsets: F64, wmask: NDArray[np.bool_], dt: float,
-                  out: Complex, out_v: Complex, out_vn: NDArray[np.complex128], out_speed: F64, cached: bool,
-                  tolerance: float) -> bool:
+                  out: Complex, out_v: NDArray[np.complex128], out_vn: NDArray[np.complex128], out_speed: F64,
+                  cached: bool, tolerance: float) -> bool:
     """Predicted obstacle centres of one world at the next S step ends, written into ``out`` (S + 1, M).
 
     With ``cached``, ``out``/``out_v``/``out_vn``/``out_speed`` hold the previous step's prediction: if every obstacle
-    is where, and as fast as, it predicted one step ago (to ``tolerance``), the track is shifted by one step and
-    only its last step is predicted; else it is recomputed from the observation.
+    is where, and as fast as, it predicted one step ago (to ``tolerance``; the velocity it predicted over the coming
+    step is the track's chord over it, divided by dt), the track is shifted by one step and only its last step is
+    predicted; else it is recomputed from the observation.
 
     Args:
         positions: Centres now (M, 2) [m].
@@ -147,10 +148,9 @@ def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np
         wmask: Real wall rows (W,).
         dt: Control period [s].
         out: Centres (S + 1, M), index 0 being now.
-        out_v: The velocities held over each step (S + 1, M) [m/s] (the cache; each becomes the one checked
-            against the observation as the track shifts).
-        out_vn: The nominal velocities after the track's last step (M,) [m/s] (the cache: all a shifted track
-            needs to predict its new last step).
+        out_v: The velocities held over the step after the track's last end (M,) [m/s] (the cache).
+        out_vn: The nominal velocities after the track's last step (M,) [m/s] (the cache: with ``out_v`` all a
+            shifted track needs to predict its new last step).
         out_speed: The nominal speeds used (M,) [m/s] (the cache).
         cached: The arrays hold the previous step's prediction.
         tolerance: Largest position [m] / velocity [m/s] mismatch at which the cached track is kept.
@@ -175,14 +175,15 @@ def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np
     shift = cached and s1 > 1
     if shift:
         for i in range(m):
+            held = (out[2, i] - out[1, i]) / dt if s1 > 2 else out_v[i]  # predicted over the coming step
             if omask[i] and (abs(out[1, i] - complex(positions[i, 0], positions[i, 1])) > tolerance
-                             or abs(out_v[1, i] - complex(velocities[i, 0], velocities[i, 1])) > tolerance):
+                             or abs(held - complex(velocities[i, 0], velocities[i, 1])) > tolerance):
                 shift = False
                 break
     if shift:  # every row moves up one (row by row: contiguous); each obstacle's new last row is predicted below
         for k in range(s1 - 1):
             for i in range(m):
-                out[k, i], out_v[k, i] = out[k + 1, i], out_v[k + 1, i]
+                out[k, i] = out[k + 1, i]
     for i in range(m):
         known = not math.isnan(speeds[i]) and not math.isnan(boxes[i, 0])
         if known:
@@ -193,18 +194,18 @@ def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np
         rb = int(rebound[i])
         if shift:
             if omask[i]:
-                z, v, vn = _predict_step(out[s1 - 2, i], out_v[s1 - 2, i], out_vn[i], out_speed[i], x_lo, x_hi,
-                                         y_lo, y_hi, rb, dt)
+                z, v, vn = _predict_step(out[s1 - 2, i], out_v[i], out_vn[i], out_speed[i], x_lo, x_hi, y_lo, y_hi,
+                                         rb, dt)
             else:
                 z, v, vn = out[s1 - 2, i], 0j, 0j
-            out[s1 - 1, i], out_v[s1 - 1, i], out_vn[i] = z, v, vn
+            out[s1 - 1, i], out_v[i], out_vn[i] = z, v, vn
             continue
         z = complex(positions[i, 0], positions[i, 1])
         v = complex(velocities[i, 0], velocities[i, 1])
         if not omask[i]:
             for k in range(s1):
-                out[k, i], out_v[k, i] = z, 0j
-            out_vn[i], out_speed[i] = 0j, 0.0
+                out[k, i] = z
+            out_v[i], out_vn[i], out_speed[i] = 0j, 0j, 0.0
             continue
         reported = abs(v)
         speed = speeds[i]
@@ -212,11 +213,11 @@ def predict_world(positions: F64, velocities: F64, radii: F64, omask: NDArray[np
             speed = reported
         vn = v / reported * speed if reported > 0.0 else 0j
         out_speed[i] = speed
-        out[0, i], out_v[0, i] = z, v
+        out[0, i] = z
         for k in range(1, s1):
             z, v, vn = _predict_step(z, v, vn, speed, x_lo, x_hi, y_lo, y_hi, rb, dt)
-            out[k, i], out_v[k, i] = z, v
-        out_vn[i] = vn
+            out[k, i] = z
+        out_v[i], out_vn[i] = v, vn
     return not shift
 
 
@@ -250,7 +251,7 @@ class ReflectingPredictor:
         walls = state.walls
         normals, offsets = (np.zeros((0, 2)), np.zeros(0)) if walls is None else (walls.normals, walls.offsets)
         out = np.empty((steps + 1, n), dtype=np.complex128)
-        out_v, out_vn = np.empty_like(out), np.empty(n, dtype=np.complex128)
+        out_v, out_vn = np.empty(n, dtype=np.complex128), np.empty(n, dtype=np.complex128)
         predict_world(np.ascontiguousarray(state.obstacle_positions, dtype=np.float64),
                       np.ascontiguousarray(state.obstacle_velocities, dtype=np.float64),
                       np.ascontiguousarray(state.obstacle_radii, dtype=np.float64), np.ones(n, dtype=np.bool_),
