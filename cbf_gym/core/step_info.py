@@ -32,13 +32,6 @@ _ATOMIC = frozenset({bool, int, float, complex, str, bytes, type(None), np.bool_
                      np.int32})  # exact types: one hash lookup each
 
 
-def _immutable(value: Any) -> bool:
-    kind = type(value)
-    if kind in _ATOMIC:
-        return True
-    return kind is tuple and all(type(v) in _ATOMIC for v in value)
-
-
 class StepInfo(dict):  # type: ignore[type-arg]
     """A ``dict`` of per-step information whose deep copy skips what cannot change (see the module docstring)."""
 
@@ -47,11 +40,13 @@ class StepInfo(dict):  # type: ignore[type-arg]
     def __deepcopy__(self, memo: dict[int, Any]) -> StepInfo:
         out = StepInfo(self)  # keys are strings (immutable); values replaced below where they must be copied
         memo[id(self)] = out
-        for key, value in self.items():
-            if _immutable(value):
+        atomic = _ATOMIC
+        for key, value in self.items():  # immutable values (atomic, or tuples of atomic) are shared
+            kind = type(value)
+            if kind in atomic:
                 continue
-            if type(value) is np.ndarray and value.dtype != object:
+            if kind is np.ndarray and value.dtype.kind != "O":
                 out[key] = value.copy()
-            else:
+            elif kind is not tuple or not all(type(v) in atomic for v in value):
                 out[key] = copy.deepcopy(value, memo)
         return out
