@@ -42,6 +42,7 @@ from agents.adversarial import POLICIES, make_policy
 from benchmarks.curving import circling_scene
 from cbf_gym import SafetyFilter
 from cbf_gym.control.escape import EscapeOracle, escape_report, obstacle_track
+from cbf_gym.params import Params
 
 ENV_ID = "cbf_gym/UnicycleNav-v0"
 SETTINGS: dict[str, dict[str, Any]] = {
@@ -94,8 +95,8 @@ def _last_infeasible_run_start(feasible: list[bool], upto: int) -> int | None:
 
 
 def run_cell(setting: str, policy: str, mode: str, episodes: int, seed: int, horizon: float,
-             oracle: bool) -> Cell:
-    """Measure one cell (seeds ``seed … seed + episodes − 1``)."""
+             oracle: bool, hold_refresh: float | None = None) -> Cell:
+    """Measure one cell (seeds ``seed … seed + episodes − 1``; ``hold_refresh`` [s] overrides the layer's)."""
     t0 = time.perf_counter()
     hz = 0.0 if mode == "one-step" else horizon
     times: list[float] = []
@@ -103,7 +104,12 @@ def run_cell(setting: str, policy: str, mode: str, episodes: int, seed: int, hor
     def make(ep: int) -> SafetyFilter:
         kwargs = SETTINGS[setting]
         base = gym.make(ENV_ID, scenario=circling_scene(ep)) if kwargs.get("curving") else gym.make(ENV_ID, **kwargs)
-        made = SafetyFilter(base, horizon=hz)
+        params = None
+        if hold_refresh is not None:
+            p = base.unwrapped.params
+            params = Params(robot=p.robot, controller=p.controller, sim=p.sim, solver=p.solver,
+                            horizon=p.horizon.replace(hold_refresh=hold_refresh))
+        made = SafetyFilter(base, horizon=hz, params=params)
         inner = made.filter
 
         def timed(action: Any) -> Any:
@@ -312,6 +318,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=list(POLICIES))
     parser.add_argument("--modes", nargs="+", default=list(MODES), choices=list(MODES))
     parser.add_argument("--horizon", type=float, default=3.0)
+    parser.add_argument("--hold-refresh", type=float, default=None,
+                        help="the layer's HorizonParams.hold_refresh [s] (default: the env's)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-oracle", action="store_true", help="skip the escape oracle on layer collisions")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
@@ -341,8 +349,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     cells: list[Cell] = []
     with ProcessPoolExecutor(args.workers) as pool:
-        futures = [pool.submit(run_cell, s, p, m, args.episodes, args.seed, args.horizon, not args.no_oracle)
-                   for s, p, m in jobs]
+        futures = [pool.submit(run_cell, s, p, m, args.episodes, args.seed, args.horizon, not args.no_oracle,
+                               args.hold_refresh) for s, p, m in jobs]
         for f in as_completed(futures):
             cells.append(f.result())
             c = cells[-1]
