@@ -179,6 +179,7 @@ REPORT_TITLES = {
     "experiment/offpolicy_budget/results": "SAC and TD3 with an intervention budget: full table",
     "experiment/level2_budget020/results": "Level-2 training, residual PPO, intervention budget 0.20: full table",
     "experiment/sac_budget_300k/results": "SAC with an intervention budget, 300k steps: full table",
+    "experiment/sac_budget_300k_lr03/results": "SAC, intervention budget, 300k steps, lagrangian-lr 0.3: full table",
     "experiment/offpolicy_budget/lr05/results": "SAC and TD3, intervention budget, lagrangian-lr 0.5: full table",
     "experiment/offpolicy_baselines/results": "SAC-Lagrangian (no filter) and residual SAC with the budget: full table",
 }
