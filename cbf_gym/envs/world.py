@@ -171,12 +171,11 @@ class World:
         view = self._engine_view
         if view is None:  # the pose and obstacle arrays are updated in place: their views are built once
             ob = self.obstacles
-            view = self._engine_view = OneWorld(self._pose[0], ob.z.view(np.float64).reshape(-1, 2),
+            robot = self._pose[0]  # a view of the live pose,
+            robot.setflags(write=False)  # read-only as a SafetyBatch's: the same compiled kernels as the vector face's
+            view = self._engine_view = OneWorld(robot, ob.z.view(np.float64).reshape(-1, 2),
                                                 ob.vz.view(np.float64).reshape(-1, 2), ob.radii, self.walls,
                                                 *self.hints, goal=self.goal)
-            robot = self._pose.view()
-            robot.setflags(write=False)  # as a SafetyBatch's: the same compiled kernels as the vector face's
-            view.robot = robot
         return view
 
     def snapshot_positions(self) -> tuple[complex, NDArray[np.complex128]]:
