@@ -73,6 +73,7 @@ class VecEnvAdapter(VecEnv):
         keys: list[str] = []
         cols: list[Any] = []
         partial: list[tuple[str, Any, list[bool]]] = []
+        seen: dict[int, list[bool] | None] = {}  # id(mask) → its flags, None when all set (filters share one mask)
         for key, value in info.items():
             if key[:1] == "_" or key in ("final_obs", "final_info"):
                 continue
@@ -80,17 +81,24 @@ class VecEnvAdapter(VecEnv):
                 value = self._split(value)
             elif isinstance(value, np.ndarray):  # (lists: far cheaper to walk than numpy scalars at small N)
                 value = value.tolist() if value.ndim == 1 else list(value)
-            mask = info.get("_" + key)
-            flags = None if mask is None else np.asarray(mask).tolist()
             if len(value) != self.num_envs:
                 raise ValueError(f"info[{key!r}] has {len(value)} entries for {self.num_envs} worlds")
-            if flags is None or all(flags):
+            mask = info.get("_" + key)
+            if mask is None:
+                flags = None
+            elif id(mask) in seen:
+                flags = seen[id(mask)]
+            else:
+                flags = np.asarray(mask).tolist()
+                flags = seen[id(mask)] = None if all(flags) else flags
+            if flags is None:
                 keys.append(key)
                 cols.append(value)
             else:
                 partial.append((key, value, flags))
-        out = [dict(zip(keys, row, strict=True)) for row in zip(*cols, strict=True)] if cols else \
-            [{} for _ in range(self.num_envs)]
+        # (lengths checked above: zip without strict, ~2 µs less at N = 8)
+        rows = zip(*cols, strict=False) if cols else [() for _ in range(self.num_envs)]
+        out = [dict(zip(keys, row, strict=False)) for row in rows]
         for key, value, flags in partial:
             for d, x, f in zip(out, value, flags, strict=True):
                 if f:

@@ -125,6 +125,8 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
         self._box = None if arena is None else tuple(float(a) for a in arena)
         self._walls = None if arena is None else Walls.box(*arena)
         self._wall_views: tuple[NDArray[Any], ...] | None = None  # engine_view's walls, built once
+        self._view_source: tuple[NDArray[Any], ...] | None = None  # the arrays engine_view's cached view reads
+        self._view: WorldsView | None = None
         m = len(self.source.fixed.obstacles) if self.source.fixed is not None else self.source.config.n_obstacles  # type: ignore[union-attr]
         self._motion = BatchedMotion(n, m, self._dt)
         fixed = self.source.fixed
@@ -354,19 +356,26 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
     def engine_view(self) -> WorldsView:
         """The N worlds as the filter engine reads them: read-only views of the live arrays, without copies.
 
-        The numbers of :meth:`safety_batch` for the filter's hot path (``VectorSafetyFilter``); valid until the
-        next step or reset.
+        The numbers of :meth:`safety_batch` for the filter's hot path (``VectorSafetyFilter``); read at the next
+        step's numbers after that step (they view the arrays the env steps in place), built anew when a reset has
+        reallocated those arrays (more obstacles than before).
         """
         if not self._ready:
             raise gym.error.ResetNeeded("call reset() before using the environment")
-        m, n = self._motion, self.num_envs
-        walls = self._wall_views
+        m, h = self._motion, self._hints
+        src = self._view_source
+        if (src is not None and src[0] is m.z and src[1] is m.vz and src[2] is m.radii and src[3] is m.mask
+                and src[4] is h.speeds and src[5] is h.boxes and src[6] is h.rebound):
+            return self._view
+        n, walls = self.num_envs, self._wall_views
         if walls is None:
             walls = self._wall_views = tuple(_frozen(w) for w in self._wall_arrays())
-        return WorldsView(_frozen(self.pose.view()), _frozen(self.goal.view()),
-                          _frozen(m.z.view(np.float64).reshape(n, m.m, 2)),
-                          _frozen(m.vz.view(np.float64).reshape(n, m.m, 2)), _frozen(m.radii.view()),
-                          _frozen(m.mask.view()), *walls, *self._hints.views())
+        self._view_source = (m.z, m.vz, m.radii, m.mask, h.speeds, h.boxes, h.rebound)
+        self._view = WorldsView(_frozen(self.pose.view()), _frozen(self.goal.view()),
+                                _frozen(m.z.view(np.float64).reshape(n, m.m, 2)),
+                                _frozen(m.vz.view(np.float64).reshape(n, m.m, 2)), _frozen(m.radii.view()),
+                                _frozen(m.mask.view()), *walls, *self._hints.views())
+        return self._view
 
     def safety_state(self, i: int) -> SafetyState:
         """World ``i``'s snapshot as a single :class:`~cbf_gym.safety_state.SafetyState`."""

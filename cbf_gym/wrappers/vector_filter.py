@@ -20,7 +20,6 @@ from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
 from cbf_gym.control.engine import FALLBACK_NAMES
-from cbf_gym.control.horizon_kernels import KIND_NONE
 from cbf_gym.control.horizon_layer import PLAN_KINDS
 from cbf_gym.control.predict import Predictor
 from cbf_gym.core.certificates import Walls
@@ -34,6 +33,7 @@ from cbf_gym.wrappers.filter_core import (
     check_filter_args,
     filter_params,
 )
+from cbf_gym.wrappers.vector_info import info_kernel, scale_kernel
 
 __all__ = ["VectorSafetyFilter"]
 
@@ -208,13 +208,14 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             raise ValueError(f"actions must be {self.num_envs} pairs of numbers") from exc
         if a.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {a.shape}")
-        if not np.isfinite(a).all():
+        out = np.empty((self.num_envs, 2))
+        if not scale_kernel(a, self._u_max, out):
             raise ValueError(f"actions must be finite; rows {np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()} "
                              "are not")
-        return np.clip(a, -1.0, 1.0) * self._u_max
+        return out
 
     def filter(self, actions: Any) -> tuple[NDArray[np.float64], dict[str, Any]]:
-        """Safe actions for N proposals without stepping the envs.
+        """Safe actions for N proposals without stepping the envs (the episode counters do not move).
 
         Args:
             actions: Proposed normalised actions, shape (N, 2).
@@ -226,11 +227,10 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             ValueError: A wrong shape or a NaN/inf proposal.
             InfeasibleQPError: A world's QP has no solution and ``on_infeasible="raise"``.
         """
-        safe, info, _ = self._filter(actions)
-        return safe, info
+        return self._filter(actions, count=False)
 
-    def _filter(self, actions: Any) -> tuple[NDArray[np.float64], dict[str, Any], NDArray[np.bool_]]:
-        """:meth:`filter`, and which live worlds ran unverified (for :meth:`step`'s counters)."""
+    def _filter(self, actions: Any, count: bool) -> tuple[NDArray[np.float64], dict[str, Any]]:
+        """:meth:`filter`; with ``count`` the live worlds' episode counters take this step."""
         proposed = self._proposals(actions)
         t0 = time.perf_counter()
         live = ~self._autoreset
@@ -244,35 +244,38 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         if self.on_infeasible == "raise" and (~res.ok & live).any():
             bad = np.flatnonzero(~res.ok & live).tolist()
             raise InfeasibleQPError(f"safety QP infeasible in worlds {bad}")
-        executed = res.u.copy()
-        # (few numpy calls: at small N their count, not the arithmetic, is the cost)
-        kind = np.where(live, res.kind, KIND_NONE)
-        plan = _PLAN_NAMES[kind]
-        clearance = np.where(live, res.clearance, np.nan)
-        d = executed - proposed
-        correction = np.hypot(d[:, 0], d[:, 1])
-        slack = np.where(res.ok, res.delta, np.nan)
-        active = res.active & ~res.shortcut[:, None]
+        # one compiled pass (at small N the count of numpy calls, not their arithmetic, is the cost); fresh arrays:
+        # the info owns them
+        n = self.num_envs
+        executed, normalised = np.empty((n, 2)), np.empty((n, 2))
+        correction, slack, clearance = np.empty(n), np.empty(n), np.empty(n)
+        intervened, kind = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.int8)
+        active = np.empty(res.active.shape, dtype=np.bool_)
+        info_kernel(proposed, res.u, self._u_max, res.ok, res.delta, res.kind, res.clearance, res.active,
+                    res.shortcut, live, self.params.controller.intervention_threshold, count, self._steps,
+                    self._interventions, self._infeasible, self._unverified, self._correction_sum, executed,
+                    normalised, correction, intervened, slack, active, kind, clearance)
+        ok = res.ok.copy()
         info = {
             "filter_proposed": proposed,
             "filter_executed": executed,
             "filter_correction": correction,
-            "filter_intervened": correction > self.params.controller.intervention_threshold,
+            "filter_intervened": intervened,
             "filter_slack": slack,
             "filter_min_h": res.min_h.copy(),
             "filter_active": active,
-            "filter_status": _STATUS[res.ok.view(np.int8)],
-            "filter_feasible": res.ok.copy(),
+            "filter_status": _STATUS[ok.view(np.int8)],
+            "filter_feasible": ok,
             "filter_fallback": FALLBACK_NAMES[res.fallback],
-            "filter_plan": plan,
+            "filter_plan": _PLAN_NAMES[kind],
             "filter_plan_clearance": clearance,
         }
-        return executed / self._u_max, info, live & (kind == KIND_NONE)
+        return normalised, info
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """Filter the actions, step the envs with the safe ones, and add the ``filter_*`` info arrays."""
-        safe, finfo, unverified = self._filter(actions)
         live = ~self._autoreset
+        safe, finfo = self._filter(actions, count=True)  # (counts the live worlds only)
         if self._mode is AutoresetMode.NEXT_STEP:
             self._reset_episodes(self._autoreset)  # those worlds start a new episode in this step
         obs, reward, terminated, truncated, info = self.env.step(safe)
@@ -280,14 +283,8 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
         for key, mask_key in _STEP_MASK_KEYS:
             info[key] = finfo[key]
             info[mask_key] = live
-        intervened = live & finfo["filter_intervened"]
-        self._steps += live
-        self._interventions += intervened
-        self._infeasible += live > finfo["filter_feasible"]  # live and not feasible
-        self._correction_sum += finfo["filter_correction"] * live
-        self._unverified += unverified
         if self.intervention_penalty:
-            reward = np.where(intervened, reward - self.intervention_penalty, reward)
+            reward = np.where(live & finfo["filter_intervened"], reward - self.intervention_penalty, reward)
         done = np.logical_or(terminated, truncated)
         final = done & live
         if final.any():
@@ -295,7 +292,7 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
                 info[key] = value
                 info["_" + key] = final
         if self._mode is AutoresetMode.NEXT_STEP:
-            self._autoreset = done.copy()
+            self._autoreset = done  # (a fresh array, nobody else holds it)
         else:
             self._reset_episodes(final)
         return obs, reward, terminated, truncated, info
