@@ -167,6 +167,7 @@ def decide_kernel(consts: NDArray[np.void], pose: F64, proposed: F64, answer: F6
     clear = np.empty(nk)
     neg = np.empty(nk)
     top = np.empty(nk, dtype=np.int64)
+    best_top = np.empty(max(n_top, 1))
     every = np.arange(nk)
     cands = np.empty((ng + 1, 2))
     dist = np.empty(ng + 1)
@@ -202,12 +203,22 @@ def decide_kernel(consts: NDArray[np.void], pose: F64, proposed: F64, answer: F6
             plan_k[e], plan_pos[e] = k0, 0
             _adopt(plan_seq[e], backups[k0], av, aw, one)
             continue
+        # exact only where it can matter: the best, and the n_top best that rank the search's backups; a scan that
+        # falls below the n_top-th best so far stops there (its value, still below that, is never used)
         kb = 0
+        best_top[:] = -math.inf
         for k in range(nk):
-            clear[k] = plan_clearance(x, y, th, av, aw, bq[k], bdev[k], tr, reach, om, nw, of, wm, dt, lk, rad,
-                                      -math.inf)
-            if clear[k] > clear[kb]:
+            cut = best_top[n_top - 1] if k >= n_top else -math.inf
+            ck = plan_clearance(x, y, th, av, aw, bq[k], bdev[k], tr, reach, om, nw, of, wm, dt, lk, rad, cut)
+            clear[k] = ck
+            if ck > clear[kb]:
                 kb = k
+            if ck >= cut:  # exact: into the n_top best so far (descending)
+                i = min(k, n_top - 1)
+                while i > 0 and best_top[i - 1] < ck:
+                    best_top[i] = best_top[i - 1]
+                    i -= 1
+                best_top[i] = ck
         if clear[kb] >= margin:
             out_u[e, 0], out_u[e, 1] = av, aw
             out_kind[e], out_clear[e] = KIND_QP, clear[kb]
