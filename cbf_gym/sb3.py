@@ -63,6 +63,7 @@ class VecEnvAdapter(VecEnv):
         self._subenvs: Sequence[Any] | None = getattr(venv.unwrapped, "envs", None)
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         self._actions: NDArray[Any] | None = None
+        self._layouts: dict[tuple[str, ...], tuple[tuple[str, str], ...]] = {}  # info keys → (key, mask key) pairs
 
     # ------------------------------------------------------------------ info conversion
     def _split(self, info: dict[str, Any]) -> list[dict[str, Any]]:
@@ -70,20 +71,27 @@ class VecEnvAdapter(VecEnv):
 
         Keys every world has are zipped into the dicts at C speed; masked keys (episode ends) are added after.
         """
+        layout = tuple(info)
+        pairs = self._layouts.get(layout)
+        if pairs is None:  # a new set of keys: which carry values, and their masks (the set rarely changes)
+            if len(self._layouts) > 64:
+                self._layouts.clear()
+            pairs = self._layouts[layout] = tuple(
+                (key, "_" + key) for key in layout if key[:1] != "_" and key not in ("final_obs", "final_info"))
         keys: list[str] = []
         cols: list[Any] = []
         partial: list[tuple[str, Any, list[bool]]] = []
         seen: dict[int, list[bool] | None] = {}  # id(mask) → its flags, None when all set (filters share one mask)
-        for key, value in info.items():
-            if key[:1] == "_" or key in ("final_obs", "final_info"):
-                continue
-            if isinstance(value, dict):  # a nested vector info
-                value = self._split(value)
-            elif isinstance(value, np.ndarray):  # (lists: far cheaper to walk than numpy scalars at small N)
+        n = self.num_envs
+        for key, mask_key in pairs:
+            value = info[key]
+            if isinstance(value, np.ndarray):  # (lists: far cheaper to walk than numpy scalars at small N)
                 value = value.tolist() if value.ndim == 1 else list(value)
-            if len(value) != self.num_envs:
-                raise ValueError(f"info[{key!r}] has {len(value)} entries for {self.num_envs} worlds")
-            mask = info.get("_" + key)
+            elif isinstance(value, dict):  # a nested vector info
+                value = self._split(value)
+            if len(value) != n:
+                raise ValueError(f"info[{key!r}] has {len(value)} entries for {n} worlds")
+            mask = info.get(mask_key)
             if mask is None:
                 flags = None
             elif id(mask) in seen:
