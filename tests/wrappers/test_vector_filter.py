@@ -230,3 +230,25 @@ def test_partial_reset_resets_only_those_worlds_counters() -> None:
     after = envs.episode_statistics()["filter_episode_interventions"]
     assert after[1] == 0.0
     np.testing.assert_array_equal(after[~mask], before[~mask])
+
+
+def test_filter_and_rejected_steps_leave_the_episode_counters_alone() -> None:
+    envs = VectorSafetyFilter(gym.make_vec("cbf_gym/UnicycleNav-v0", num_envs=N, level=2,
+                                           vectorization_mode="vector_entry_point"))
+    envs.reset(seed=0)
+    for _ in range(5):
+        envs.step(np.ones((N, 2)))
+    before = envs.episode_statistics()
+    assert before["filter_episode_interventions"].max() > 0
+    safe, info = envs.filter(np.ones((N, 2)))
+    assert info["filter_intervened"].any() and safe.shape == (N, 2)
+    bad = np.ones((N, 2))
+    bad[1, 0] = np.inf
+    with pytest.raises(ValueError, match="finite; rows \\[1\\]"):
+        envs.step(bad)
+    after = envs.episode_statistics()
+    for key, value in before.items():
+        np.testing.assert_array_equal(after[key], value, err_msg=key)
+    _, _, _, _, info = envs.step(np.ones((N, 2)))
+    steps = envs.episode_statistics()["filter_episode_interventions"] - before["filter_episode_interventions"]
+    np.testing.assert_array_equal(steps, info["filter_intervened"].astype(float))
