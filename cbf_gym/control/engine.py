@@ -87,7 +87,8 @@ class WorldsView:
     """N worlds as :meth:`FilterEngine.step` reads them: read-only views of an env's live arrays, no copies.
 
     A vector env's :meth:`~cbf_gym.envs.vector.UnicycleNavVectorEnv.engine_view` (the fields of a
-    :class:`~cbf_gym.SafetyBatch` that the engine reads, without the batch's copies); valid until the env's next step.
+    :class:`~cbf_gym.SafetyBatch` that the engine reads, without the batch's copies); they follow the env's live
+    arrays, so they read each step's numbers until a reset reallocates those arrays.
     """
 
     __slots__ = ("goal", "obstacle_boxes", "obstacle_mask", "obstacle_positions", "obstacle_radii",

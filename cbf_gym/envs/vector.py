@@ -356,8 +356,8 @@ class UnicycleNavVectorEnv(RenderHost, VectorEnv[NDArray[np.float32], NDArray[np
     def engine_view(self) -> WorldsView:
         """The N worlds as the filter engine reads them: read-only views of the live arrays, without copies.
 
-        The numbers of :meth:`safety_batch` for the filter's hot path (``VectorSafetyFilter``); read at the next
-        step's numbers after that step (they view the arrays the env steps in place), built anew when a reset has
+        The numbers of :meth:`safety_batch` for the filter's hot path (``VectorSafetyFilter``). The views follow
+        the arrays the env steps in place, so one view serves every step; it is built again only when a reset has
         reallocated those arrays (more obstacles than before).
         """
         if not self._ready:

@@ -418,3 +418,8 @@ def test_engine_view_holds_the_batch_numbers_read_only_and_live() -> None:
             assert got.dtype == want.dtype and not got.flags.writeable, name
         env.step(np.full((3, 2), 0.5, dtype=np.float32))
     np.testing.assert_array_equal(view.robot, env.safety_batch().robot)  # a view taken before: it moved along
+    assert env.engine_view() is view  # cached while the arrays it views stay the same
+    env._motion._grow(env._motion.m + 2, env._motion.p)  # what a reset to a scene with more obstacles does
+    fresh = env.engine_view()
+    assert fresh is not view and fresh.obstacle_positions.shape[1] == env._motion.m
+    np.testing.assert_array_equal(fresh.obstacle_positions, env.safety_batch().obstacle_positions)
