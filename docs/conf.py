@@ -183,7 +183,8 @@ REPORT_TITLES = {
                                                          "lagrangian-lr 0.3: full table",
     "experiment/sac_budget_300k/results": "SAC with an intervention budget, 300k steps: full table",
     "experiment/sac_budget_300k_lr03/results": "SAC, intervention budget, 300k steps, lagrangian-lr 0.3: full table",
-    "experiment/sac_budget_300k_lr03_d007/results": "SAC, intervention budget 0.07, 300k steps, lagrangian-lr 0.3: full table",
+    "experiment/sac_budget_300k_lr03_d007/results": "SAC, intervention budget 0.07, 300k steps, lagrangian-lr 0.3: "
+                                                    "full table",
     "experiment/td3_budget_300k/results": "TD3, intervention budget, 300k steps: full table",
     "experiment/offpolicy_budget/lr05/results": "SAC and TD3, intervention budget, lagrangian-lr 0.5: full table",
     "experiment/offpolicy_baselines/results": "SAC-Lagrangian (no filter) and residual SAC with the budget: full table",
