@@ -227,13 +227,12 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
             ValueError: A wrong shape or a NaN/inf proposal.
             InfeasibleQPError: A world's QP has no solution and ``on_infeasible="raise"``.
         """
-        return self._filter(actions, count=False)
+        return self._filter(actions, ~self._autoreset, count=False)
 
-    def _filter(self, actions: Any, count: bool) -> tuple[NDArray[np.float64], dict[str, Any]]:
-        """:meth:`filter`; with ``count`` the live worlds' episode counters take this step."""
+    def _filter(self, actions: Any, live: NDArray[np.bool_], count: bool) -> tuple[NDArray[np.float64], dict[str, Any]]:
+        """:meth:`filter` of the ``live`` worlds; with ``count`` their episode counters take this step."""
         proposed = self._proposals(actions)
         t0 = time.perf_counter()
-        live = ~self._autoreset
         if self._view is not None:
             res = self.engine.step(self._view(), proposed, live=live)
         else:
@@ -275,7 +274,7 @@ class VectorSafetyFilter(InterventionPenaltySetter, gym.vector.VectorWrapper):
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """Filter the actions, step the envs with the safe ones, and add the ``filter_*`` info arrays."""
         live = ~self._autoreset
-        safe, finfo = self._filter(actions, count=True)  # (counts the live worlds only)
+        safe, finfo = self._filter(actions, live, count=True)
         if self._mode is AutoresetMode.NEXT_STEP:
             self._reset_episodes(self._autoreset)  # those worlds start a new episode in this step
         obs, reward, terminated, truncated, info = self.env.step(safe)
