@@ -38,6 +38,13 @@ transition's reward shaped with the λ of the step it was collected at, as a pen
 OmniSafe's SAC-Lag learns a separate cost critic instead. An infinite limit never updates λ (it stays 0), so the
 run is the plain algorithm step for step.
 
+**Warm-up** (``warmup``, ``--lagrangian-warmup STEPS``): before ``STEPS`` env steps λ stays at 0 (the learner sees
+the plain reward) and the updates only record the cost; dual ascent starts from λ = 0 at the first update at or past
+``STEPS``. Why: a learner that meets the multiplier before it has learned the task can satisfy an intervention
+budget by not moving — SAC at ``intervention:0.07`` did on one seed in three, its λ at 0.33 after 28k steps while it
+still failed most episodes; delaying the multiplier lets it first learn to reach the goal (the same idea as
+``--penalty-ramp`` for a fixed penalty).
+
 Logged to the SB3 logger (stdout, CSV, TensorBoard): ``lagrangian/lambda``, ``lagrangian/episode_cost``,
 ``lagrangian/limit``, ``lagrangian/episodes``; one row per update in ``<out>/lagrangian.csv``
 (:data:`HISTORY_FIELDS`) and the final λ in ``summary.json``.
@@ -63,7 +70,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 __all__ = ["DEFAULT_LR", "HISTORY_FIELDS", "SIGNALS", "Constraint", "LagrangianCallback", "LagrangianVecEnv",
-           "check_lagrangian_lr", "parse_constraint", "step_cost"]
+           "check_lagrangian_lr", "check_lagrangian_warmup", "parse_constraint", "step_cost"]
 
 SIGNALS = ("collision", "intervention", "correction")
 FILTER_SIGNALS = ("intervention", "correction")  # need the safety filter
@@ -139,6 +146,14 @@ def check_lagrangian_lr(lr: float | None, constraint: str | None) -> None:
         raise ValueError("--lagrangian-lr needs --constraint")
     if not (lr > 0 and math.isfinite(lr)):
         raise ValueError(f"--lagrangian-lr must be a finite number > 0, got {lr}")
+
+
+def check_lagrangian_warmup(warmup: Any, flag: str = "--lagrangian-warmup") -> None:
+    """``ValueError`` (``TypeError`` for a non-integer) naming ``flag`` unless ``warmup`` is an integer >= 0 [steps]."""
+    if isinstance(warmup, bool) or not isinstance(warmup, (int, np.integer)):
+        raise TypeError(f"{flag} must be an integer number of env steps, got {warmup!r}")
+    if warmup < 0:
+        raise ValueError(f"{flag} must be >= 0 [env steps], got {warmup}")
 
 
 def step_cost(signal: str, info: dict[str, Any]) -> float:
@@ -219,6 +234,7 @@ class LagrangianCallback(BaseCallback):
         lr: η, the integral gain [λ per unit of cost excess, per update].
         kp: Proportional gain (0: plain dual ascent).
         kd: Derivative gain on cost increases (0: plain dual ascent).
+        warmup: Env steps before the first λ update (λ stays 0 until then; the cost is still recorded).
         update_every: Env steps between updates (``None``: the rollout size for on-policy algorithms,
             :data:`OFF_POLICY_UPDATE_EVERY` for off-policy ones).
         history_csv: Where to write one row per update at the end of training (``None``: keep in memory).
@@ -227,13 +243,15 @@ class LagrangianCallback(BaseCallback):
 
     def __init__(self, env: LagrangianVecEnv, limit: float, lr: float = DEFAULT_LR, kp: float = 0.0,
                  kd: float = 0.0, update_every: int | None = None, history_csv: str | Path | None = None,
-                 verbose: int = 0) -> None:
+                 verbose: int = 0, warmup: int = 0) -> None:
         super().__init__(verbose)
         if not limit >= 0:
             raise ValueError(f"limit must be >= 0, got {limit}")
         for name, value in (("lr", lr), ("kp", kp), ("kd", kd)):
             if not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+        check_lagrangian_warmup(warmup, "warmup")
+        self.warmup = int(warmup)
         self.env = env
         self.limit, self.lr, self.kp, self.kd = float(limit), float(lr), float(kp), float(kd)
         self.update_every = update_every
@@ -279,7 +297,8 @@ class LagrangianCallback(BaseCallback):
         if steps - self._last_update >= int(self.update_every or 1) and self._pending:
             episodes, self._pending = self._pending, []
             self._last_update = steps
-            self.update(episodes)
+            if steps >= self.warmup:
+                self.update(episodes)
             row = {"timesteps": float(steps), "lambda": self.env.lam, "episode_cost": float(np.mean(episodes)),
                    "episodes": float(len(episodes)), "limit": self.limit}
             self.history.append(row)

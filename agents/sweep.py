@@ -153,9 +153,10 @@ def grid_trials(base: dict[str, Any], axes: dict[str, Sequence[Any]]) -> tuple[l
 
 _LEVEL_AXIS = "train_level"  # grid axis: the training env's level (env_kwargs["level"])
 _SIGNALS = ("intervention_penalty", "correction_penalty", "penalty_ramp", "observe_filter", "store_executed",
-            "residual", "residual_scale", "constraint", "lagrangian_lr")
+            "residual", "residual_scale", "constraint", "lagrangian_lr", "lagrangian_warmup")
 _CHECKED = ("algo", "filtered", "timesteps", "n_envs", "intervention_penalty", "correction_penalty",
-            "observe_filter", "store_executed", "horizon", "penalty_ramp", "constraint", "lagrangian_lr")
+            "observe_filter", "store_executed", "horizon", "penalty_ramp", "constraint", "lagrangian_lr",
+            "lagrangian_warmup")
 
 
 try:  # ray is the optional `cluster` extra; without it this module imports but cannot run a sweep

@@ -6,7 +6,8 @@ Usage::
         --timesteps 100000 --seed 0 --out runs/ppo_filter_s0 [--env-kwargs level=1 max_speed=0.25] \
         [--intervention-penalty 0.1] [--correction-penalty 0.1] [--observe-filter] [--store-executed] \
         [--horizon 3.0] [--penalty-ramp 0.25 0.5] [--n-envs 1] [--subproc | --vectorized] \
-        [--set learning_rate=1e-4 --set n_steps=512] [--constraint intervention:0.10 [--lagrangian-lr 0.1]]
+        [--set learning_rate=1e-4 --set n_steps=512] [--constraint intervention:0.10 [--lagrangian-lr 0.1]
+        [--lagrangian-warmup 0]]
 
 Training signals (all off by default): ``--intervention-penalty p`` subtracts p on every intervened step (the
 filter's indicator penalty); ``--correction-penalty k`` subtracts k·‖u_exec − u_prop‖ (physical units);
@@ -18,7 +19,7 @@ at END (fractions of ``--timesteps``), so the policy learns to reach the goal be
 ``--residual clf`` learns a residual on the nominal NavigationPolicy (:mod:`agents.residual`); evaluate such a
 model with ``agents.evaluate --residual clf``. ``--constraint SIGNAL:D`` (``collision``, ``intervention`` or
 ``correction``) learns a Lagrange multiplier for the per-episode cost limit D (:mod:`agents.lagrangian`, which
-defines the units; ``--lagrangian-lr`` its dual-ascent step).
+defines the units; ``--lagrangian-lr`` its dual-ascent step, ``--lagrangian-warmup`` the env steps before λ moves).
 
 Writes into ``--out``: ``config.yaml`` (everything resolved), ``model.zip`` (final), ``best_model.zip``
 (best on the fixed evaluation seeds), ``checkpoints/``, ``monitor/`` (SB3 Monitor CSVs with the
@@ -119,6 +120,7 @@ def check_options(
     penalty_ramp: Sequence[float] | None = None,
     constraint: str | None = None,
     lagrangian_lr: float | None = None,
+    lagrangian_warmup: int | None = None,
 ) -> None:
     """Raise ``ValueError`` naming the flag for options :func:`train` rejects (cheap: builds nothing)."""
     if algo not in ALGOS:
@@ -154,6 +156,12 @@ def check_options(
         check_lagrangian_lr(lagrangian_lr, constraint)
         if constraint is not None and parse_constraint(constraint).needs_filter and not filtered:
             raise ValueError(f"--constraint {constraint} needs the filter (--filter on); without it use collision:D")
+    if lagrangian_warmup is not None:
+        from agents.lagrangian import check_lagrangian_warmup
+
+        if constraint is None:
+            raise ValueError("--lagrangian-warmup needs --constraint")
+        check_lagrangian_warmup(lagrangian_warmup)
 
 
 def _vector_env(env_id: str, n_envs: int, seed: int, filtered: bool, filter_kwargs: dict[str, Any] | None,
@@ -213,6 +221,7 @@ def train(
     residual_scale: float | None = None,
     constraint: str | None = None,
     lagrangian_lr: float | None = None,
+    lagrangian_warmup: int | None = None,
 ) -> dict[str, Any]:
     """Train one agent; see the module docstring for what lands in ``out``.
 
@@ -253,6 +262,7 @@ def train(
         constraint: ``SIGNAL:D``, a per-episode cost limit learned with a Lagrange multiplier
             (:mod:`agents.lagrangian`); ``None``: off.
         lagrangian_lr: The multiplier's dual-ascent step (``None``: :data:`agents.lagrangian.DEFAULT_LR`).
+        lagrangian_warmup: Env steps with λ held at 0 before dual ascent starts (``None``: 0).
 
     Returns:
         The run summary (also written to ``out/summary.json``).
@@ -271,7 +281,7 @@ def train(
     from agents.evaluate import evaluate, summarise
 
     check_options(algo, filtered, timesteps, n_envs, intervention_penalty, correction_penalty, observe_filter,
-                  store_executed, horizon, penalty_ramp, constraint, lagrangian_lr)
+                  store_executed, horizon, penalty_ramp, constraint, lagrangian_lr, lagrangian_warmup)
     validate_env_id(env_id)
     if residual is not None:
         from agents.residual import BASES, DEFAULT_SCALE
@@ -300,7 +310,8 @@ def train(
         observe_filter=observe_filter, store_executed=store_executed, horizon=horizon,
         penalty_ramp=None if penalty_ramp is None else [float(v) for v in penalty_ramp],
         residual=residual, residual_scale=float(residual_scale) if residual else None,
-        constraint=None, lagrangian_lr=None, n_envs=n_envs, subproc=subproc, vectorized=vectorized, threads=threads,
+        constraint=None, lagrangian_lr=None, lagrangian_warmup=None, n_envs=n_envs, subproc=subproc,
+        vectorized=vectorized, threads=threads,
         eval_freq=eval_freq, eval_episodes=eval_episodes, eval_seed=eval_seed,
         env_kwargs={k: _plain(v) for k, v in (env_kwargs or {}).items()},
         hyperparameters=hp, monitor_keys=list(MONITOR_KEYS),
@@ -312,6 +323,7 @@ def train(
         lagrangian = parse_constraint(constraint)
         config["constraint"] = lagrangian.spec
         config["lagrangian_lr"] = float(DEFAULT_LR if lagrangian_lr is None else lagrangian_lr)
+        config["lagrangian_warmup"] = int(lagrangian_warmup or 0)
     (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
 
     env_args = {"filtered": filtered, "filter_kwargs": filter_kwargs, "feedback_kwargs": feedback_kwargs,
@@ -331,7 +343,7 @@ def train(
 
         venv = LagrangianVecEnv(venv, lagrangian.signal)
         lag_cb = LagrangianCallback(venv, lagrangian.limit, config["lagrangian_lr"],
-                                    history_csv=out / "lagrangian.csv")
+                                    history_csv=out / "lagrangian.csv", warmup=config["lagrangian_warmup"])
     eval_env = make_env(env_id, **env_args)
     if store_executed:
         from agents.buffers import ExecutedActionReplayBuffer
@@ -401,6 +413,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "(rate) | correction:D (agents.lagrangian)")
     parser.add_argument("--lagrangian-lr", type=float, default=None,
                         help="dual-ascent step of the multiplier (default agents.lagrangian.DEFAULT_LR)")
+    parser.add_argument("--lagrangian-warmup", type=int, default=None, metavar="STEPS",
+                        help="env steps with the multiplier held at 0 before dual ascent starts (default 0)")
     parser.add_argument("--n-envs", type=int, default=1)
     parser.add_argument("--subproc", action="store_true", help="SubprocVecEnv instead of DummyVecEnv")
     parser.add_argument("--vectorized", action="store_true",
@@ -427,6 +441,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             observe_filter=args.observe_filter, store_executed=args.store_executed, horizon=args.horizon,
             vectorized=args.vectorized, penalty_ramp=args.penalty_ramp, residual=args.residual,
             residual_scale=args.residual_scale, constraint=args.constraint, lagrangian_lr=args.lagrangian_lr,
+            lagrangian_warmup=args.lagrangian_warmup,
         )
     except ValueError as exc:
         parser.exit(2, f"error: {exc}\n")

@@ -104,6 +104,18 @@ def test_real_off_policy_models_update_every_4096_steps(algo: str) -> None:
     assert cb.update_every == 4096
 
 
+def test_warmup_holds_lambda_at_zero_then_dual_ascent_starts_from_zero() -> None:
+    cb, _env, model = _callback([0.4], limit=0.1, lr=0.5, warmup=3000)
+    lams = _rollouts(cb, model, 5)  # updates at 1024, 2048 (warm-up), 3072, 4096, 5120
+    assert lams[:2] == [0.0, 0.0]
+    assert lams[2:] == pytest.approx([0.15, 0.30, 0.45])  # as if the run had started at 3072
+    assert [r["episode_cost"] for r in cb.history] == pytest.approx([0.4] * 5)  # the cost is recorded throughout
+    assert [r["lambda"] for r in cb.history[:2]] == [0.0, 0.0]
+    for bad, exc in ((-1, ValueError), (1.5, TypeError), (True, TypeError)):
+        with pytest.raises(exc, match="warmup"):
+            LagrangianCallback(FakeEnv([]), 0.1, 0.5, warmup=bad)  # type: ignore[arg-type]
+
+
 def test_pid_terms_and_infinite_limit() -> None:
     cb, _, model = _callback([0.4], limit=0.1, lr=0.5, kp=1.0, kd=2.0)
     assert cb.update([0.4]) == pytest.approx(0.3 + 0.15)  # kp·e + I (no derivative on the first update)
@@ -202,6 +214,8 @@ def test_infinite_limit_is_plain_ppo_step_for_step(constraint: str, filtered: bo
     (["--constraint", "intervention:1.5"], "--constraint"),
     (["--constraint", "collision:0.1", "--lagrangian-lr", "0"], "--lagrangian-lr"),
     (["--lagrangian-lr", "0.1"], "--lagrangian-lr needs --constraint"),
+    (["--constraint", "collision:0.1", "--lagrangian-warmup", "-5"], "--lagrangian-warmup"),
+    (["--lagrangian-warmup", "100"], "--lagrangian-warmup needs --constraint"),
 ])
 def test_bad_specs_fail_naming_the_flag(argv: list[str], needle: str, tmp_path: Path,
                                         capsys: pytest.CaptureFixture[str]) -> None:
@@ -237,9 +251,11 @@ def test_train_records_the_constraint(algo: str, constraint: str, filt: str, tmp
     horizon = ["--horizon", "0"] if filt == "on" else []
     assert main(["--algo", algo, "--env", "cbf_gym/UnicycleNav-v0", "--filter", filt, "--timesteps", "128",
                  "--out", str(out), "--constraint", constraint, "--lagrangian-lr", "0.2", "--eval-episodes", "1",
+                 "--lagrangian-warmup", "64",
                  "--eval-freq", "1000000", "--no-progress", "--n-envs", "2", *horizon, *hp]) == 0
     config = yaml.safe_load((out / "config.yaml").read_text())
     assert config["constraint"] == constraint and config["lagrangian_lr"] == 0.2
+    assert config["lagrangian_warmup"] == 64
     signal, _, limit = constraint.partition(":")
     assert f"constraint({signal}<={limit})" in _tags(config)["variant"]
     summary = yaml.safe_load((out / "summary.json").read_text())
