@@ -181,6 +181,8 @@ REPORT_TITLES = {
     "experiment/level2_budget020_scale025/results": "Level-2 training, residual scale 0.25, budget 0.20: full table",
     "experiment/level2_budget015_lr03/results": "Level-2 training, budget 0.15, lagrangian-lr 0.3: full table",
     "experiment/ppo_budget_warm/results": "PPO, intervention budget 0.10 with a 150k-step warm-up: full table",
+    "experiment/sac_budget_warm/results": "SAC, intervention budget 0.07, 75k-step warm-up, lagrangian-lr 0.5: "
+                                          "full table",
     "experiment/level2_budget015_scale025_lr03/results": "Level-2 training, residual scale 0.25, budget 0.15, "
                                                          "lagrangian-lr 0.3: full table",
     "experiment/sac_budget_300k/results": "SAC with an intervention budget, 300k steps: full table",
