@@ -257,7 +257,7 @@ def test_train_records_the_constraint(algo: str, constraint: str, filt: str, tmp
     assert config["constraint"] == constraint and config["lagrangian_lr"] == 0.2
     assert config["lagrangian_warmup"] == 64
     signal, _, limit = constraint.partition(":")
-    assert f"constraint({signal}<={limit})" in _tags(config)["variant"]
+    assert f"constraint({signal}<={limit},lr=0.2,warmup=64)" in _tags(config)["variant"]  # non-defaults named
     summary = yaml.safe_load((out / "summary.json").read_text())
     assert summary["lagrangian_lambda_final"] >= 0.0
     assert (out / "lagrangian.csv").is_file()

@@ -5,7 +5,8 @@ import json
 import pytest
 import yaml
 
-from agents.sweep import grid_trials, load_config, main
+from agents.lagrangian import DEFAULT_LR
+from agents.sweep import describe_signals, grid_trials, load_config, main
 
 CONFIG = {
     "name": "tiny",
@@ -148,3 +149,17 @@ def test_bundle_axes_are_checked():
         grid_trials(base, {"setting": [{"filter": True}]})
     trials, skipped = grid_trials(base, {"setting": [{"filtered": False, "observe_filter": True}, {"filtered": True}]})
     assert len(trials) == 1 and "need the filter" in skipped[0] and trials[0]["train"]["filtered"] is True
+
+
+def test_labels_name_a_non_default_multiplier_step_and_warm_up_and_keep_the_default_label():
+    base = {"constraint": "intervention:0.07", "observe_filter": True}
+    assert describe_signals(base) == "constraint(intervention<=0.07)+observe"
+    assert describe_signals({**base, "lagrangian_lr": DEFAULT_LR, "lagrangian_warmup": 0}) == \
+        "constraint(intervention<=0.07)+observe"  # a config that records the defaults: the earlier label
+    assert describe_signals({**base, "lagrangian_lr": 0.5}) == "constraint(intervention<=0.07,lr=0.5)+observe"
+    assert describe_signals({**base, "lagrangian_lr": 0.5, "lagrangian_warmup": 75000}) == \
+        "constraint(intervention<=0.07,lr=0.5,warmup=75000)+observe"
+    # two grid points that differ only in the step get two labels and two run folders (before, one of each: their
+    # records were pooled and the second run wrote into the first one's folder)
+    trials, _ = grid_trials({"algo": "sac", "timesteps": 128, "filtered": True, **base}, {"lagrangian_lr": [0.1, 0.5]})
+    assert len({t["tags"]["variant"] for t in trials}) == 2 and len({t["name"] for t in trials}) == 2
