@@ -190,6 +190,8 @@ REPORT_TITLES = {
     "experiment/sac_budget_300k_lr03_d007/results": "SAC, intervention budget 0.07, 300k steps, lagrangian-lr 0.3: "
                                                     "full table",
     "experiment/td3_budget_300k/results": "TD3, intervention budget, 300k steps: full table",
+    "experiment/td3_budget_warm/results": "TD3, intervention budget 0.07, 75k-step warm-up, lagrangian-lr 0.5, "
+                                          "500k steps: full table",
     "experiment/offpolicy_budget/lr05/results": "SAC and TD3, intervention budget, lagrangian-lr 0.5: full table",
     "experiment/offpolicy_baselines/results": "SAC-Lagrangian (no filter) and residual SAC with the budget: full table",
 }
