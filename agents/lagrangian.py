@@ -70,7 +70,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 __all__ = ["DEFAULT_LR", "HISTORY_FIELDS", "SIGNALS", "Constraint", "LagrangianCallback", "LagrangianVecEnv",
-           "check_lagrangian_lr", "check_lagrangian_warmup", "parse_constraint", "step_cost"]
+           "check_lagrangian_lr", "check_lagrangian_warmup", "constraint_label", "parse_constraint", "step_cost"]
 
 SIGNALS = ("collision", "intervention", "correction")
 FILTER_SIGNALS = ("intervention", "correction")  # need the safety filter
@@ -102,12 +102,28 @@ class Constraint:
     @property
     def label(self) -> str:
         """The results-table label, e.g. ``constraint(intervention<=0.10)``."""
-        return f"constraint({self.signal}<={self.text})"
+        return constraint_label(self.signal, self.text)
 
     @property
     def needs_filter(self) -> bool:
         """Intervention and correction costs come from the safety filter."""
         return self.signal in FILTER_SIGNALS
+
+
+def constraint_label(signal: str, limit: str, lr: float | None = None, warmup: int | None = None) -> str:
+    """The results-table label of a constraint: ``constraint(SIGNAL<=D)``, with a non-default step and warm-up named.
+
+    ``lr`` is named when it differs from :data:`DEFAULT_LR` and ``warmup`` when it is non-zero, so runs with the
+    defaults keep the label they had before either was recorded.
+
+    Example:
+        >>> constraint_label("intervention", "0.07", lr=0.5, warmup=75000)
+        'constraint(intervention<=0.07,lr=0.5,warmup=75000)'
+    """
+    extra = f",lr={float(lr):g}" if lr is not None and float(lr) != DEFAULT_LR else ""
+    if warmup:
+        extra += f",warmup={int(warmup)}"
+    return f"constraint({signal}<={limit}{extra})"
 
 
 def parse_constraint(spec: str, flag: str = "--constraint") -> Constraint:

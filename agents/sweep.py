@@ -42,7 +42,7 @@ from typing import Any
 
 import yaml
 
-from agents.lagrangian import DEFAULT_LR
+from agents.lagrangian import constraint_label
 from agents.residual import DEFAULT_SCALE
 from agents.trials import build_trials, run_trial, train_level, with_train_level, write_results
 
@@ -87,7 +87,7 @@ def describe_signals(kw: dict[str, Any]) -> str:
         'constraint(intervention<=0.07,lr=0.5,warmup=75000)'
 
     The multiplier's step and warm-up are named only where they differ from the defaults
-    (:data:`agents.lagrangian.DEFAULT_LR`, no warm-up), so runs with the defaults keep their earlier label.
+    (:func:`agents.lagrangian.constraint_label`), so runs with the defaults keep their earlier label.
     """
     parts = []
     if kw.get("residual"):
@@ -98,13 +98,7 @@ def describe_signals(kw: dict[str, Any]) -> str:
         parts.append(f"correction(k={kw['correction_penalty']})")
     if kw.get("constraint"):
         signal, _, limit = str(kw["constraint"]).partition(":")
-        extra = ""
-        lr = kw.get("lagrangian_lr")
-        if lr is not None and float(lr) != DEFAULT_LR:
-            extra += f",lr={float(lr):g}"
-        if kw.get("lagrangian_warmup"):
-            extra += f",warmup={int(kw['lagrangian_warmup'])}"
-        parts.append(f"constraint({signal}<={limit}{extra})")
+        parts.append(constraint_label(signal, limit, kw.get("lagrangian_lr"), kw.get("lagrangian_warmup")))
     if kw.get("penalty_ramp"):
         parts.append("ramp({:g}-{:g})".format(*kw["penalty_ramp"]))
     if kw.get("observe_filter"):
