@@ -260,7 +260,8 @@ class HorizonParams(_Frozen):
             so the layer is held to the paper's filter's safe set for them.
         hold_times: How long a searched input may be held before its backup, in the *held search* that runs when
             the one-step-then-backup search finds nothing and the last verified plan has under ``hold_refresh``
-            left [s] (empty: no held search).
+            left, or standing still where it ends would not stay clear to the horizon's end [s] (empty: no held
+            search).
         hold_refresh: Remaining length of the last verified plan below which the held search runs [s].
         hold_tails: (speeds, turn rates) of the grid of the held search's second segments, each input held to
             the horizon's end (over the input box).

@@ -17,7 +17,8 @@ One implementation of each formula (the numpy versions are the tests' oracles, `
   the proposal in the Q-norm first, in three passes (the ``search_chunk`` nearest with the ``search_backups``
   backups that came closest for the QP's answer; the rest of the grid with those; the ``search_chunk // 2``
   nearest with every backup); (2b) when the last verified plan has under ``hold_refresh`` left (or there is
-  none), the *held search*: each candidate, nearest first, held for each of ``hold_times``, then each grid input
+  none), or when standing still where it ends would not stay clear to the horizon's end (a plan verified only over
+  what is left of it can leave the robot stopped where an obstacle will arrive), the *held search*: each candidate, nearest first, held for each of ``hold_times``, then each grid input
   held to the horizon's end (escapes that need the first input kept a while, then another: the escape oracle's
   two-segment plans, which the one-step-then-backup search cannot find);
   (3) else the next step of the last verified plan, if it still verifies; (4) else
@@ -268,10 +269,12 @@ def decide_kernel(consts: NDArray[np.void], pose: F64, proposed: F64, answer: F6
                 break
         if found:
             continue
-        # 2b. the held search, when the last verified plan is short or gone: a candidate held, then a backup
+        # 2b. the held search, when the last verified plan is short or gone, or when stopping where it ends would
+        # not stay clear to the horizon's end (the plan would leave the robot where nothing can save it)
         pk, pp = plan_k[e], plan_pos[e]
         left = plan_seq.shape[1] - pp if pk >= 0 else 0
-        if holds.shape[0] and left < c.refresh:
+        if holds.shape[0] and (left < c.refresh or remaining_clearance(
+                x, y, th, plan_seq[e], pp, tr, reach, om, nw, of, wm, dt, lk, rad, True) < margin):
             for i in range(ng + 1):
                 cv, cw = cands[order[i], 0], cands[order[i], 1]
                 if guarded and not _guarded(a_hat[e], b_hat[e], guard[e], cv, cw):
@@ -297,7 +300,7 @@ def decide_kernel(consts: NDArray[np.void], pose: F64, proposed: F64, answer: F6
         has_plan = pk >= 0 and pp < plan_seq.shape[1]
         c_plan = -math.inf
         if has_plan:
-            c_plan = remaining_clearance(x, y, th, plan_seq[e], pp, tr, reach, om, nw, of, wm, dt, lk, rad)
+            c_plan = remaining_clearance(x, y, th, plan_seq[e], pp, tr, reach, om, nw, of, wm, dt, lk, rad, False)
             uv, uw = plan_seq[e, pp, 0], plan_seq[e, pp, 1]
             if c_plan >= margin and (not guarded or _guarded(a_hat[e], b_hat[e], guard[e], uv, uw)):
                 out_u[e, 0], out_u[e, 1] = uv, uw

@@ -21,6 +21,7 @@ from cbf_gym.control.plan_geometry import (
     body_centres,
     hold_clearance,
     plan_clearance,
+    remaining_clearance,
     sequence_clearance,
 )
 from cbf_gym.control.predict import ReflectingPredictor
@@ -93,6 +94,26 @@ def test_held_plan_clearance_equals_the_oracle_on_its_explicit_sequence(seed):
             want = ref.track_clearance(centres[None], dev[None], track[None], radii[None], np.ones((1, m), bool),
                                        normals[None], offsets[None], np.ones((1, w), bool), R)[0, 0]
             got = hold_clearance(pose[0], pose[1], pose[2], u[0], u[1], h, bq[k], bdev[k], *args, -math.inf)
+            assert got == pytest.approx(want, abs=TOL) or (math.isinf(got) and got == want)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_remaining_plan_clearance_equals_the_oracle_with_and_without_standing_still_after_it(seed):
+    """remaining_clearance of plan[start:] = the oracle's bound of that sequence; with stop_to_end, of that sequence
+    followed by standing still (zero inputs) to the track's end."""
+    rng = np.random.default_rng(seed)
+    m, w, pose, track, radii, normals, offsets, _u = _random_world(rng)  # S = 20
+    plan = rng.uniform([-2, -1.5], [2, 1.5], (19, 2))
+    args = (track, radii + R, np.ones(m, bool), normals, offsets, np.ones(w, bool), DT, L, R)
+    world = (radii[None], np.ones((1, m), bool), normals[None], offsets[None], np.ones((1, w), bool))
+    for start in (0, 5, 18):
+        for stop in (False, True):
+            seq = plan[start:] if not stop else np.concatenate((plan[start:], np.zeros((start + 1, 2))))
+            q, dev = ref.body_centres(seq[None], DT, L)
+            centres = pose[0] + 1j * pose[1] + np.exp(1j * pose[2]) * q
+            want = ref.track_clearance(centres[None], dev[None], track[None, : seq.shape[0] + 1], *world, R)[0, 0]
+            got = remaining_clearance(pose[0], pose[1], pose[2], plan, start, *args, stop)
             assert got == pytest.approx(want, abs=TOL) or (math.isinf(got) and got == want)
 
 

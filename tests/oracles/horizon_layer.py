@@ -124,6 +124,13 @@ class HorizonLayer:
         n = plan.shape[0]
         return float(track_clearance(centres[None], dev[None], track[None, : n + 1], *world, self.radius)[0, 0])
 
+    def _stopped_clearance(self, pose: NDArray[np.float64], world: tuple[Any, ...],
+                           track: NDArray[np.complex128]) -> float:
+        """Clearance of the rest of the last verified plan, then standing still to the horizon's end [m]."""
+        assert self.plan is not None
+        still = np.zeros((self.steps - self.plan.shape[0], 2))
+        return self._remaining_clearance(pose, np.concatenate((self.plan, still)), world, track)
+
     def _adopt(self, first: NDArray[np.float64], k: int) -> NDArray[np.float64]:
         self.plan = self.backups[k]
         self._sticky = k
@@ -185,10 +192,11 @@ class HorizonLayer:
             i = int(per.argmax())
             if per[i] > best_c:
                 best_u, best_c, best_k = chunk[i], float(per[i]), int(backups[cc[i].argmax()])
-        # 2b. The held search, when the last verified plan is short or gone: each candidate (nearest first) held
-        # for each hold length, then each grid input held to the end; the first that verifies.
+        # 2b. The held search, when the last verified plan is short or gone, or when stopping where it ends would not
+        # stay clear to the horizon's end: each candidate (nearest first) held for each hold length, then each grid
+        # input held to the end; the first that verifies.
         left = 0 if self.plan is None else self.plan.shape[0]
-        if self._holds and left < self._refresh:
+        if self._holds and (left < self._refresh or self._stopped_clearance(pose, world, track) < self.margin):
             for c in cands:
                 for h in self._holds:
                     for g in self._tails:  # the second segment: a tail-grid input held to the horizon's end

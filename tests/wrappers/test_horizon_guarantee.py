@@ -68,6 +68,20 @@ def test_regression_plan_runs_out_pinned_at_a_wall():
         assert t - last >= env.layer.steps
 
 
+@pytest.mark.parametrize(("setting", "policy", "seed"), [("2-slow", "random", 180075),
+                                                         ("2-slow", "reverse-ram", 180021),
+                                                         ("2", "reverse-turn", 180017)])
+def test_regression_a_plan_that_ends_stopped_where_staying_would_be_hit_starts_the_held_search(setting, policy,
+                                                                                               seed):
+    """Found by the stress benchmark on fresh seeds 180000: the robot braked next to a wall with an obstacle
+    closing, and rode that brake to its plan's end (29 steps of a plan that verified only over what was left of it);
+    then nothing could leave. The held search now also runs when staying where the plan ends would not stay clear
+    to the horizon's end, and finds the escape while there is one."""
+    env, kinds, collided, _info = _episode(PREDICTABLE[setting], policy, seed, steps=300)
+    _assert_guarantee(kinds, collided, env.layer.steps)
+    assert not any(collided)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("policy", sorted(POLICIES))
 def test_verified_episodes_never_collide_level_2(policy):
