@@ -18,9 +18,10 @@ One implementation of each formula (the numpy versions are the tests' oracles, `
   backups that came closest for the QP's answer; the rest of the grid with those; the ``search_chunk // 2``
   nearest with every backup); (2b) when the last verified plan has under ``hold_refresh`` left (or there is
   none), or when standing still where it ends would not stay clear to the horizon's end (a plan verified only over
-  what is left of it can leave the robot stopped where an obstacle will arrive), the *held search*: each candidate, nearest first, held for each of ``hold_times``, then each grid input
-  held to the horizon's end (escapes that need the first input kept a while, then another: the escape oracle's
-  two-segment plans, which the one-step-then-backup search cannot find);
+  what is left of it can leave the robot stopped where an obstacle will arrive), the *held search*: each
+  candidate, nearest first, held for each of ``hold_times``, then each grid input held to the horizon's end
+  (escapes that need the first input kept a while, then another: the escape oracle's two-segment plans, which the
+  one-step-then-backup search cannot find);
   (3) else the next step of the last verified plan, if it still verifies; (4) else
   the QP's answer when it was solved (the paper's one-step filter), or the tried input with the largest
   predicted clearance.
