@@ -44,7 +44,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from cbf_gym.control.plan_geometry import hold_clearance, plan_clearance, remaining_clearance
+from cbf_gym.control.plan_geometry import held_prefix_clearance, hold_clearance, plan_clearance, remaining_clearance
 from cbf_gym.control.predict import predict_world
 
 __all__ = [
@@ -280,7 +280,10 @@ def decide_kernel(consts: NDArray[np.void], pose: F64, proposed: F64, answer: F6
                 cv, cw = cands[order[i], 0], cands[order[i], 1]
                 if guarded and not _guarded(a_hat[e], b_hat[e], guard[e], cv, cw):
                     continue
-                for h in holds:
+                for h in holds:  # (ascending)
+                    if held_prefix_clearance(x, y, th, cv, cw, h, tq[0], tdev[0], tr, reach, om, nw, of, wm, dt, lk,
+                                             rad, margin, h) < margin:
+                        break  # the input held h steps fails already: so does every tail after it, every longer hold
                     for kk in range(tq.shape[0]):
                         cc = hold_clearance(x, y, th, cv, cw, h, tq[kk], tdev[kk], tr, reach, om, nw, of, wm, dt,
                                             lk, rad, margin)

@@ -36,6 +36,7 @@ __all__ = [
     "backup_library",
     "body_centres",
     "candidate_grid",
+    "held_prefix_clearance",
     "hold_clearance",
     "plan_clearance",
     "remaining_clearance",
@@ -207,7 +208,19 @@ def hold_clearance(x: float, y: float, th: float, v: float, w: float, hold: int,
     Returns:
         The lower bound on the plan's smallest clearance [m] (below ``cutoff`` as soon as one step is).
     """
-    s = track.shape[0] - 1
+    return held_prefix_clearance(x, y, th, v, w, hold, q, dev, track, reach, omask, normals, offsets, wmask, dt,
+                                 lookahead, radius, cutoff, track.shape[0] - 1)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def held_prefix_clearance(x: float, y: float, th: float, v: float, w: float, hold: int, q: C128, dev: F64,
+                          track: C128, reach: F64, omask: B, normals: F64, offsets: F64, wmask: B, dt: float,
+                          lookahead: float, radius: float, cutoff: float, s: int) -> float:
+    """:func:`hold_clearance` over the plan's first ``s`` steps only (``s`` ≤ S) [m].
+
+    The same arithmetic step by step, so with ``s`` = ``hold`` it is the bound of the held input alone, a value the
+    whole plan's bound can never exceed — nor that of the same input held longer.
+    """
     base = complex(x, y)
     ph = th
     prev = base + lookahead * cmath.exp(1j * th)

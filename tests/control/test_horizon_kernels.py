@@ -19,6 +19,7 @@ from cbf_gym.control.horizon_layer import HorizonLayer
 from cbf_gym.control.plan_geometry import (
     backup_library,
     body_centres,
+    held_prefix_clearance,
     hold_clearance,
     plan_clearance,
     remaining_clearance,
@@ -95,6 +96,30 @@ def test_held_plan_clearance_equals_the_oracle_on_its_explicit_sequence(seed):
                                        normals[None], offsets[None], np.ones((1, w), bool), R)[0, 0]
             got = hold_clearance(pose[0], pose[1], pose[2], u[0], u[1], h, bq[k], bdev[k], *args, -math.inf)
             assert got == pytest.approx(want, abs=TOL) or (math.isinf(got) and got == want)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_held_prefix_bounds_every_plan_that_starts_with_it(seed):
+    """The held search skips an input once it fails held h steps: the prefix's bound is never below the bound of the
+    whole plan (any backup after it) nor of the same input held longer, and over all S steps it is hold_clearance."""
+    rng = np.random.default_rng(seed)
+    backups, _ = backup_library(HorizonParams(), 2.0, 1.5, DT, 19)  # S = 20
+    bq, bdev = body_centres(backups, DT, L)
+    m, w, pose, track, radii, normals, offsets, u = _random_world(rng)
+    args = (track, radii + R, np.ones(m, bool), normals, offsets, np.ones(w, bool), DT, L, R)
+    for k in rng.choice(len(backups), 4, replace=False):
+        for h in (1, 3, 7, 19):
+            full = hold_clearance(pose[0], pose[1], pose[2], u[0], u[1], h, bq[k], bdev[k], *args, -math.inf)
+            assert held_prefix_clearance(pose[0], pose[1], pose[2], u[0], u[1], h, bq[k], bdev[k], *args, -math.inf,
+                                         20) == full
+            prefix = held_prefix_clearance(pose[0], pose[1], pose[2], u[0], u[1], h, bq[k], bdev[k], *args, -math.inf,
+                                           h)
+            assert prefix >= full
+            for longer in (h + 1, 19):
+                if longer <= 19:
+                    assert prefix >= hold_clearance(pose[0], pose[1], pose[2], u[0], u[1], longer, bq[k], bdev[k],
+                                                    *args, -math.inf)
 
 
 @settings(max_examples=30, deadline=None)
