@@ -76,17 +76,24 @@ def test_body_centres_and_plan_clearance_equal_the_oracle(seed):
     np.testing.assert_allclose(out, want, rtol=0, atol=TOL)
 
 
+def _held_world(seed):
+    """A random world, the 20-step backup library and its body-frame centres, and the verifier's world arguments."""
+    rng = np.random.default_rng(seed)
+    backups, _ = backup_library(HorizonParams(), 2.0, 1.5, DT, 19)  # S = 20
+    bq, bdev = body_centres(backups, DT, L)
+    world = _random_world(rng)
+    m, w, _pose, track, radii, normals, offsets, _u = world
+    args = (track, radii + R, np.ones(m, bool), normals, offsets, np.ones(w, bool), DT, L, R)
+    return rng, backups, bq, bdev, world, args
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000))
 def test_held_plan_clearance_equals_the_oracle_on_its_explicit_sequence(seed):
     """hold_clearance (an input held h steps, then a backup's first S − h) = the oracle's bound of that sequence.
 
     (h = 1 is plan_clearance, checked against the oracle above.)"""
-    rng = np.random.default_rng(seed)
-    backups, _ = backup_library(HorizonParams(), 2.0, 1.5, DT, 19)  # S = 20
-    bq, bdev = body_centres(backups, DT, L)
-    m, w, pose, track, radii, normals, offsets, u = _random_world(rng)
-    args = (track, radii + R, np.ones(m, bool), normals, offsets, np.ones(w, bool), DT, L, R)
+    rng, backups, bq, bdev, (m, w, pose, track, radii, normals, offsets, u), args = _held_world(seed)
     for k in rng.choice(len(backups), 5, replace=False):
         for h in (1, 2, 7, 19):
             seq = np.concatenate((np.repeat(u[None], h, axis=0), backups[k][: 20 - h]))[None]
@@ -103,11 +110,8 @@ def test_held_plan_clearance_equals_the_oracle_on_its_explicit_sequence(seed):
 def test_held_prefix_bounds_every_plan_that_starts_with_it(seed):
     """The held search skips an input once it fails held h steps: the prefix's bound is never below the bound of the
     whole plan (any backup after it) nor of the same input held longer, and over all S steps it is hold_clearance."""
-    rng = np.random.default_rng(seed)
-    backups, _ = backup_library(HorizonParams(), 2.0, 1.5, DT, 19)  # S = 20
-    bq, bdev = body_centres(backups, DT, L)
-    m, w, pose, track, radii, normals, offsets, u = _random_world(rng)
-    args = (track, radii + R, np.ones(m, bool), normals, offsets, np.ones(w, bool), DT, L, R)
+    rng, backups, bq, bdev, world, args = _held_world(seed)
+    pose, u = world[2], world[7]
     for k in rng.choice(len(backups), 4, replace=False):
         for h in (1, 3, 7, 19):
             full = hold_clearance(pose[0], pose[1], pose[2], u[0], u[1], h, bq[k], bdev[k], *args, -math.inf)
