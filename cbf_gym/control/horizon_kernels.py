@@ -273,9 +273,14 @@ def decide_kernel(consts: NDArray[np.void], pose: F64, proposed: F64, answer: F6
         # 2b. the held search, when the last verified plan is short or gone, or when stopping where it ends would
         # not stay clear to the horizon's end (the plan would leave the robot where nothing can save it)
         pk, pp = plan_k[e], plan_pos[e]
+        has_plan = pk >= 0 and pp < plan_seq.shape[1]
         left = plan_seq.shape[1] - pp if pk >= 0 else 0
-        if holds.shape[0] and (left < c.refresh or remaining_clearance(
-                x, y, th, plan_seq[e], pp, tr, reach, om, nw, of, wm, dt, lk, rad, True) < margin):
+        c_plan, c_stopped = -math.inf, math.inf
+        stop_checked = holds.shape[0] > 0 and has_plan and left >= c.refresh
+        if stop_checked:  # (the rest's own bound comes with it, for step 3)
+            c_plan, c_stopped = remaining_clearance(x, y, th, plan_seq[e], pp, tr, reach, om, nw, of, wm, dt, lk, rad,
+                                                    True)
+        if holds.shape[0] and (left < c.refresh or c_stopped < margin):
             for i in range(ng + 1):
                 cv, cw = cands[order[i], 0], cands[order[i], 1]
                 if guarded and not _guarded(a_hat[e], b_hat[e], guard[e], cv, cw):
@@ -301,10 +306,10 @@ def decide_kernel(consts: NDArray[np.void], pose: F64, proposed: F64, answer: F6
             if found:
                 continue
         # 3. the rest of the last verified plan, if it still verifies
-        has_plan = pk >= 0 and pp < plan_seq.shape[1]
-        c_plan = -math.inf
         if has_plan:
-            c_plan = remaining_clearance(x, y, th, plan_seq[e], pp, tr, reach, om, nw, of, wm, dt, lk, rad, False)
+            if not stop_checked:
+                c_plan, _ = remaining_clearance(x, y, th, plan_seq[e], pp, tr, reach, om, nw, of, wm, dt, lk, rad,
+                                                False)
             uv, uw = plan_seq[e, pp, 0], plan_seq[e, pp, 1]
             if c_plan >= margin and (not guarded or _guarded(a_hat[e], b_hat[e], guard[e], uv, uw)):
                 out_u[e, 0], out_u[e, 1] = uv, uw

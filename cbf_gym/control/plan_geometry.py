@@ -252,11 +252,13 @@ def held_prefix_clearance(x: float, y: float, th: float, v: float, w: float, hol
 @njit(cache=True, nogil=True, error_model="numpy")
 def remaining_clearance(x: float, y: float, th: float, plan: F64, start: int, track: C128, reach: F64,
                         omask: B, normals: F64, offsets: F64, wmask: B, dt: float,
-                        lookahead: float, radius: float, stop_to_end: bool) -> float:
-    """Clearance of the rest of a plan, ``plan[start:]``, driven from pose (x, y, θ) [m].
+                        lookahead: float, radius: float, stop_to_end: bool) -> tuple[float, float]:
+    """Clearance of the rest of a plan, ``plan[start:]``, from pose (x, y, θ), and of that rest then standing still [m].
 
-    With ``stop_to_end`` the robot then stays where the plan ends until the track's last step (the rest checked over
-    the whole horizon, not only over what is left of it).
+    Returns:
+        ``(rest, stopped)``: the rest's bound, and, with ``stop_to_end``, the bound of the rest followed by the robot
+        staying where the plan ends until the track's last step (the rest checked over the whole horizon, not only
+        over what is left of it; one scan gives both). Without it ``stopped`` is ``rest``.
     """
     base = complex(x, y)
     rot = cmath.exp(1j * th)
@@ -276,12 +278,12 @@ def remaining_clearance(x: float, y: float, th: float, plan: F64, start: int, tr
         c = min(_step_clearance(prev, cur, track[i], track[i + 1], reach, omask, best + dk), wall_prev, wall_cur)
         best = min(best, c - dk)
         prev, wall_prev = cur, wall_cur
-    if not stop_to_end:
-        return best
-    for i in range(plan.shape[0] - start, track.shape[0] - 1):  # stopped where the plan ends, to the track's end
-        c = min(_step_clearance(prev, prev, track[i], track[i + 1], reach, omask, best), wall_prev)
-        best = min(best, c)
-    return best
+    rest = best
+    if stop_to_end:
+        for i in range(plan.shape[0] - start, track.shape[0] - 1):  # stopped where the plan ends, to the track's end
+            c = min(_step_clearance(prev, prev, track[i], track[i + 1], reach, omask, best), wall_prev)
+            best = min(best, c)
+    return rest, best
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

@@ -142,7 +142,7 @@ def test_remaining_plan_clearance_equals_the_oracle_with_and_without_standing_st
             q, dev = ref.body_centres(seq[None], DT, L)
             centres = pose[0] + 1j * pose[1] + np.exp(1j * pose[2]) * q
             want = ref.track_clearance(centres[None], dev[None], track[None, : seq.shape[0] + 1], *world, R)[0, 0]
-            got = remaining_clearance(pose[0], pose[1], pose[2], plan, start, *args, stop)
+            got = remaining_clearance(pose[0], pose[1], pose[2], plan, start, *args, stop)[int(stop)]
             assert got == pytest.approx(want, abs=TOL) or (math.isinf(got) and got == want)
 
 
@@ -194,6 +194,21 @@ def test_layer_decisions_equal_the_oracle(env_kwargs, policy):
     assert kinds.get("qp", 0) > 0
     if env_kwargs.get("level") == 2 and policy != "random":
         assert kinds.get("searched", 0) > 0  # the search branch was exercised, not only the common case
+
+
+@pytest.mark.parametrize("hold_refresh", [0.0, 2.9])
+def test_layer_decisions_equal_the_oracle_at_the_held_search_refresh_limits(hold_refresh):
+    """hold_refresh 0: the held search runs only when standing still after the plan would not last (never without
+    a plan); 2.9 s: almost always by the remaining length."""
+    params = Params(horizon=HorizonParams(guard_unpredicted=False, hold_refresh=hold_refresh))
+    kinds: dict[str, int] = {}
+    for seed in range(2):
+        for (u1, k1, c1), (u2, k2, c2) in _rollout({"level": 2}, "reverse-turn", seed, 150, params):
+            assert k2 == k1
+            np.testing.assert_allclose(u2, u1, rtol=0, atol=TOL)
+            assert c2 == pytest.approx(c1, abs=TOL) or c1 == c2
+            kinds[k1] = kinds.get(k1, 0) + 1
+    assert kinds.get("searched", 0) > 0
 
 
 def test_vector_layer_equals_n_single_oracles():

@@ -196,7 +196,8 @@ class HorizonLayer:
         # stay clear to the horizon's end: each candidate (nearest first) held for each hold length, then each grid
         # input held to the end; the first that verifies.
         left = 0 if self.plan is None else self.plan.shape[0]
-        if self._holds and (left < self._refresh or self._stopped_clearance(pose, world, track) < self.margin):
+        stopped = left and self._stopped_clearance(pose, world, track) < self.margin  # (only with a plan left)
+        if self._holds and (left < self._refresh or stopped):
             for c in cands:
                 for h in self._holds:
                     for g in self._tails:  # the second segment: a tail-grid input held to the horizon's end
